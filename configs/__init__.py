@@ -1,0 +1,1 @@
+"""Default configurations shipped with irmap (YAML files beside this module)."""
