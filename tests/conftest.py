@@ -1,0 +1,43 @@
+"""Shared fixtures: the shipped configurations and one Lab for the whole session (its
+maximum-range search is the slow part, and it is deterministic)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from irmap.protocol import Lab, load_protocol_config
+from irmap_robot.sensor import load_sensor_config
+from irmap_robot.world import load_targets
+
+
+@pytest.fixture(scope="session")
+def sensor():
+    return load_sensor_config()
+
+
+@pytest.fixture(scope="session")
+def targets():
+    return load_targets()
+
+
+@pytest.fixture(scope="session")
+def lab(sensor, targets):
+    return Lab(sensor, targets, load_protocol_config())
+
+
+@pytest.fixture(scope="session")
+def small_lab(sensor, targets):
+    """Paper protocols with 3 scans per type, for tests of the protocol machinery."""
+    p = dataclasses.replace(load_protocol_config(), a_per_type=3, b_per_type=3)
+    return Lab(sensor, targets, p)
+
+
+@pytest.fixture(scope="session")
+def dual_grid():
+    return np.radians(np.linspace(-60.0, 60.0, 801))
+
+
+@pytest.fixture(scope="session")
+def wide_grid():
+    return np.radians(np.linspace(-120.0, 120.0, 1601))

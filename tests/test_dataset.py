@@ -1,0 +1,82 @@
+"""The dataset format: exact round trips, and corrupt or inconsistent files refused by name."""
+
+import json
+
+import numpy as np
+import pytest
+
+from irmap.dataset import DatasetError, ScanSet, load, save
+
+
+def make(n=3, s=2, p=50, seed=0):
+    rng = np.random.default_rng(seed)
+    return ScanSet(
+        scan_angle_rad=np.linspace(-1.0, 1.0, p),
+        intensity_v=rng.uniform(0, 10, (n, s, p)),
+        intensity_std_v=rng.uniform(0, 0.1, (n, s, p)),
+        truth_type=np.array(["plane", "corner", ""][:n]),
+        truth_range_m=np.array([0.2, 0.3, np.nan][:n]),
+        truth_azimuth_rad=np.array([0.1, -0.2, np.nan][:n]),
+        truth_reflectivity=np.array([1.0, 0.9, 1.1][:n]),
+        sensor_names=("left", "right")[:s] if s == 2 else ("centre",),
+        separation_m=0.11 if s == 2 else 0.0,
+        meta={"seed": seed, "protocol": "test"})
+
+
+def test_round_trip_is_exact(tmp_path):
+    ds = make()
+    path = save(ds, tmp_path / "set.npz")
+    assert path.exists() and (tmp_path / "set.json").exists()
+    back = load(tmp_path / "set")
+    for name in ("scan_angle_rad", "intensity_v", "intensity_std_v", "truth_range_m",
+                 "truth_azimuth_rad", "truth_reflectivity"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(ds, name))
+    assert back.truth_type.tolist() == ["plane", "corner", ""]
+    assert back.sensor_names == ("left", "right") and back.separation_m == 0.11
+    assert back.meta == {"seed": 0, "protocol": "test"}
+    assert back.select([1]).truth_type.tolist() == ["corner"]
+
+
+def test_nan_in_a_scan_is_named(tmp_path):
+    ds = make()
+    save(ds, tmp_path / "set")
+    with np.load(tmp_path / "set.npz") as z:
+        arrays = dict(z)
+    arrays["intensity_v"][1, 0, 7] = np.nan
+    np.savez(tmp_path / "set.npz", **arrays)
+    with pytest.raises(DatasetError, match=r"set\.npz: intensity_v is not finite at scan 1, sensor 0, position 7"):
+        load(tmp_path / "set.npz")
+
+
+def test_inconsistent_arrays_are_refused():
+    with pytest.raises(DatasetError, match="intensity_v must have shape"):
+        ScanSet(np.linspace(0, 1, 10), np.zeros((2, 1, 9)), np.array(["", ""]), np.full(2, np.nan), np.full(2, np.nan))
+    with pytest.raises(DatasetError, match="strictly increasing"):
+        ScanSet(np.array([0.0, 0.2, 0.1]), np.zeros((1, 1, 3)), np.array([""]), np.full(1, np.nan), np.full(1, np.nan))
+    with pytest.raises(DatasetError, match="unknown label 'wall'"):
+        ScanSet(np.linspace(0, 1, 4), np.zeros((1, 1, 4)), np.array(["wall"]), np.full(1, 0.2), np.zeros(1))
+    with pytest.raises(DatasetError, match="truth_range_m must be positive"):
+        ScanSet(np.linspace(0, 1, 4), np.zeros((1, 1, 4)), np.array(["plane"]), np.full(1, -0.2), np.zeros(1))
+    with pytest.raises(DatasetError, match="holds no scans"):
+        ScanSet(np.linspace(0, 1, 4), np.zeros((0, 1, 4)), np.array([]), np.array([]), np.array([]))
+
+
+def test_corrupt_truncated_and_missing_files(tmp_path):
+    save(make(), tmp_path / "set")
+    blob = (tmp_path / "set.npz").read_bytes()
+    (tmp_path / "set.npz").write_bytes(blob[: len(blob) // 2])
+    with pytest.raises(DatasetError, match="corrupt or not an .npz"):
+        load(tmp_path / "set.npz")
+    (tmp_path / "set.npz").unlink()
+    with pytest.raises(DatasetError, match=r"set\.npz: missing"):
+        load(tmp_path / "set.npz")
+    header = json.loads((tmp_path / "set.json").read_text())
+    header["version"] = 99
+    (tmp_path / "set.json").write_text(json.dumps(header))
+    with pytest.raises(DatasetError, match="version 99 is not supported"):
+        load(tmp_path / "set")
+    (tmp_path / "set.json").write_text("{not json")
+    with pytest.raises(DatasetError, match="not a readable JSON sidecar"):
+        load(tmp_path / "set")
+    with pytest.raises(DatasetError, match=r"other\.json: missing"):
+        load(tmp_path / "other.npz")

@@ -1,0 +1,124 @@
+"""Beam patterns, materials, ray casting, electronics and the table: known values."""
+
+import math
+
+import numpy as np
+import pytest
+from shapely.geometry import LineString, Point, Polygon
+
+from irmap_robot.beam import Pattern, ray_fan
+from irmap_robot.electronics import Electronics
+from irmap_robot.material import Material, return_strength
+from irmap_robot.turntable import Turntable, parallax_rad
+from irmap_robot.world import World
+
+WOOD = Material("wood")
+
+
+@pytest.mark.parametrize("kind", ["cos_power", "gaussian"])
+def test_pattern_is_one_on_axis_and_half_at_the_half_power_angle(kind):
+    p = Pattern(kind, math.radians(7.0))
+    assert p.gain(np.array([0.0]))[0] == pytest.approx(1.0)
+    assert p.gain(np.radians([7.0, -7.0])) == pytest.approx([0.5, 0.5], rel=1e-9)
+    assert np.all(np.diff(p.gain(np.radians(np.linspace(0, 30, 50)))) < 0)
+
+
+def test_ray_fan_is_symmetric_normalised_and_reaches_the_cutoff():
+    e, d = Pattern("cos_power", math.radians(4)), Pattern("cos_power", math.radians(8))
+    fan = ray_fan(e, d, math.radians(0.15), 1e-3)
+    assert fan.weights.sum() == pytest.approx(1.0)
+    assert np.allclose(fan.offsets_rad, -fan.offsets_rad[::-1])
+    assert np.allclose(fan.weights, fan.weights[::-1])
+    edge = fan.offsets_rad[-1]
+    assert e.gain(edge) * d.gain(edge) < 1e-3 <= e.gain(edge - math.radians(0.15)) * d.gain(edge - math.radians(0.15))
+
+
+def test_return_strength_lambert_and_phong():
+    c = np.cos(np.radians([0.0, 30.0, 60.0, 89.0]))
+    lam = return_strength(c, 1.0, 0.0, 20.0)
+    assert lam == pytest.approx(c)
+    spec = return_strength(c, 0.0, 1.0, 10.0)
+    assert spec[0] == pytest.approx(1.0)
+    assert spec[1] == pytest.approx(math.cos(math.radians(60)) ** 10)
+    assert spec[2] == spec[3] == 0.0          # beyond 45 deg the mirror direction misses the sensor
+
+
+def test_ray_hits_a_wall_at_the_known_distance_and_incidence():
+    w = World.from_shapes([(LineString([(1.0, -1.0), (1.0, 1.0)]), WOOD)])
+    angles = np.radians([0.0, 30.0, -45.0, 90.0])
+    hits = w.cast(np.zeros((4, 2)), angles)
+    assert hits.distance_m[:3] == pytest.approx([1.0, 1 / math.cos(math.radians(30)), math.sqrt(2)])
+    assert hits.cos_incidence[:3] == pytest.approx(np.cos(angles[:3]))
+    assert math.isinf(hits.distance_m[3]) and hits.material[3] == -1
+
+
+def test_ray_hits_a_cylinder_on_its_near_side_and_nearest_object_occludes():
+    w = World.from_shapes([((Point(1.0, 0.0), 0.1), WOOD), (LineString([(2.0, -1.0), (2.0, 1.0)]), WOOD)])
+    hits = w.cast(np.zeros((2, 2)), np.array([0.0, math.radians(20)]))
+    assert hits.distance_m[0] == pytest.approx(0.9)          # the cylinder hides the wall behind it
+    assert hits.cos_incidence[0] == pytest.approx(1.0)
+    assert hits.distance_m[1] == pytest.approx(2 / math.cos(math.radians(20)))
+    # a ray grazing the cylinder at offset b from its axis meets it at incidence asin(b / r)
+    b = 0.05
+    h = w.cast(np.array([[0.0, b]]), np.array([0.0]))
+    assert h.cos_incidence[0] == pytest.approx(math.cos(math.asin(b / 0.1)))
+
+
+def test_room_polygon_is_seen_from_inside_and_pillar_from_outside():
+    room = Polygon([(-2, -2), (2, -2), (2, 2), (-2, 2)])
+    pillar = Polygon([(0.5, -0.1), (0.7, -0.1), (0.7, 0.1), (0.5, 0.1)])
+    w = World.from_shapes([(room, WOOD), (pillar, WOOD)])
+    hits = w.cast(np.zeros((3, 2)), np.radians([0.0, 90.0, 180.0]))
+    assert hits.distance_m == pytest.approx([0.5, 2.0, 2.0])
+    with pytest.raises(ValueError, match="invalid polygon"):
+        World.from_shapes([(Polygon([(0, 0), (1, 1), (1, 0), (0, 1)]), WOOD)])
+
+
+def test_electronics_rails_quantisation_and_averaging():
+    e = Electronics()
+    assert e.lsb_v == pytest.approx(12.0 / 255)
+    assert e.analog_v(np.array([0.0, 1e6])) == pytest.approx([0.0, 10.7])
+    rng = np.random.default_rng(0)
+    mean, std = e.read(np.array([0.0, 1e6]), rng)
+    assert mean[0] == 0.0 and std[0] == 0.0                    # emitter off or nothing there: 0 V
+    assert mean[1] == pytest.approx(e.quantise(np.array(10.7)))  # saturated: pinned, no noise
+    q = e.quantise(np.array([1.0, 1.02, 1.03]))
+    assert np.allclose(np.round(q / e.lsb_v), q / e.lsb_v)
+    level = np.full(5000, (4.0 - e.offset_v) / e.gain_v_m2)    # a steady 4 V
+    one, _ = e.read(level, rng, samples=1)
+    many, _ = e.read(level[:500], rng)
+    assert np.std(one) == pytest.approx(0.1, rel=0.05)
+    assert np.std(many) == pytest.approx(0.1 / 10, rel=0.15)
+    assert np.mean(many) == pytest.approx(4.0, abs=0.005)
+
+
+def test_turntable_puts_the_pair_11_cm_apart_across_the_look_direction():
+    t = Turntable(2, 0.11)
+    origins, look = t.sensor_rays(np.radians([0.0, 90.0]), pose=(1.0, 2.0, 0.0))
+    assert origins[:, 0] == pytest.approx(np.array([[1.0, 2.055], [1.0, 1.945]]))
+    assert origins[:, 1] == pytest.approx(np.array([[0.945, 2.0], [1.055, 2.0]]))
+    assert look == pytest.approx(np.radians([0.0, 90.0]))
+    assert math.degrees(parallax_rad(0.30)) == pytest.approx(2 * math.degrees(math.asin(0.055 / 0.30)))
+    rng = np.random.default_rng(0)
+    jit = Turntable(1, jitter_rad=math.radians(0.02)).jittered(np.zeros(20000), rng)
+    assert np.std(jit) == pytest.approx(math.radians(0.02), rel=0.05)
+
+
+def test_culling_never_changes_a_hit():
+    """Rays from inside an L-shaped room with a pillar and a cylinder hit exactly what they
+    hit when every boundary is an open wall (no back-face culling)."""
+    room = Polygon([(0, 0), (4, 0), (4, 2), (2, 2), (2, 4), (0, 4)])
+    pillar = Polygon([(1.0, 1.0), (1.4, 1.0), (1.4, 1.4), (1.0, 1.4)])
+    shapes = [(room, WOOD), (pillar, WOOD), ((Point(3.0, 1.0), 0.1), WOOD)]
+    culled = World.from_shapes(shapes)
+    plain = World.from_shapes([(LineString(room.exterior.coords), WOOD),
+                               (LineString(pillar.exterior.coords), WOOD), shapes[2]])
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(0.05, 3.95, (4000, 2))
+    inside = np.array([room.contains(Point(p)) and not pillar.contains(Point(p)) for p in pts])
+    origins = pts[inside][:300]
+    angles = rng.uniform(-np.pi, np.pi, (origins.shape[0], 40))
+    a, b = culled.cast_fans(origins, angles), plain.cast_fans(origins, angles)
+    np.testing.assert_allclose(a.distance_m, b.distance_m)
+    np.testing.assert_allclose(a.cos_incidence, b.cos_incidence)
+    assert np.isfinite(a.distance_m).all()
