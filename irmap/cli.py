@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -159,8 +160,12 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, DatasetError) as exc:
         print(f"irmap: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:              # the reader went away (| head): not an error
+        sys.stdout = open(os.devnull, "w")
+        return 0
     except OSError as exc:
-        print(f"irmap: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"irmap: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("irmap: interrupted", file=sys.stderr)
