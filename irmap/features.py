@@ -1,14 +1,28 @@
 """Features of intensity scans: pure functions over arrays, on any angle grid.
 
-Scans are 1-D arrays of readings (V) over increasing table angles (rad).
+A scan is a 1-D array of readings (V) over strictly increasing table angles (rad). Functions
+that need to know what is noise take ``noise_v``, the standard deviation of one averaged
+reading; :func:`noise_level` estimates it from the scan itself.
+
+>>> import numpy as np
+>>> a = np.radians(np.linspace(-30, 30, 401))
+>>> v = np.exp(-0.5 * (np.degrees(a) - 5.0) ** 2 / 16)
+>>> round(float(np.degrees(peak(a, v)[0])), 2)
+5.0
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.signal import find_peaks
 
-__all__ = ["maxima", "central_reading", "peak_angle", "dip_angle"]
+__all__ = ["maxima", "noise_level", "humps", "peak", "peak_angle", "dip", "dip_angle", "cog",
+           "intersection", "central_reading", "Central", "central"]
+
+_HUMP_FRACTION = 0.08     # a hump must stand this fraction of the scan's maximum above its saddle
+_HUMP_SIGMAS = 8.0        # ... and this many noise sigmas
 
 
 def maxima(intensity_v: np.ndarray, min_prominence_v: float) -> np.ndarray:
@@ -39,48 +53,81 @@ def maxima(intensity_v: np.ndarray, min_prominence_v: float) -> np.ndarray:
     return np.asarray(out, dtype=int)
 
 
-def central_reading(intensity_v: np.ndarray, double_humped: bool, min_prominence_v: float) -> float:
-    """The papers' central intensity: the maximum, or for a double hump the dip between the
-    two outermost maxima (the maximum when the humps have merged)."""
+def noise_level(intensity_v: np.ndarray) -> float:
+    """Robust standard deviation of the scan's noise, from its second differences (the
+    signal's own curvature is small next to sample-to-sample noise; exact zeros, where the
+    output rests on its rail, are left out)."""
     v = np.asarray(intensity_v, dtype=float)
-    if not double_humped:
-        return float(v.max())
-    pk = maxima(v, min_prominence_v)
-    if pk.size < 2:
-        return float(v.max())
-    return float(v[pk[0]:pk[-1] + 1].min())
+    d2 = v[2:] - 2 * v[1:-1] + v[:-2]
+    live = (v[1:-1] > 0) & np.isfinite(d2)
+    if live.sum() < 8:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d2[live] - np.median(d2[live]))) / np.sqrt(6.0))
 
 
-def peak_angle(angles_rad: np.ndarray, intensity_v: np.ndarray, level: float = 0.95) -> float:
-    """Angle of the scan's maximum, robust to noise on a rounded or saturated top.
+def humps(intensity_v: np.ndarray, noise_v: float | None = None) -> np.ndarray:
+    """Indices of the humps' maxima, robust to noise: a hump must rise above its saddle by
+    8 % of the scan's maximum and by 8 noise sigmas."""
+    v = np.asarray(intensity_v, dtype=float)
+    if v.max() <= 0:
+        return np.zeros(0, dtype=int)
+    sigma = noise_level(v) if noise_v is None else noise_v
+    return maxima(v, max(_HUMP_FRACTION * float(v.max()), _HUMP_SIGMAS * sigma))
 
-    The centroid, weighted by height above ``level`` x max, of the contiguous samples around
-    the largest reading that stand above that level; a flat (saturated) top gives its middle.
+
+def peak(angles_rad: np.ndarray, intensity_v: np.ndarray, level: float = 0.95,
+         around: int | None = None) -> tuple[float, float]:
+    """Angle and intensity of a maximum, between grid points.
+
+    The angle is the centroid, weighted by height above ``level`` x max, of the contiguous
+    samples around the maximum that stand above that level: a flat (saturated) top gives its
+    middle, and noise on a rounded top averages out. ``around`` picks the maximum nearest to
+    that index instead of the global one. The intensity is the mean of those samples' top
+    third (an unbiased height for noisy tops).
     """
     a = np.asarray(angles_rad, dtype=float)
     v = np.asarray(intensity_v, dtype=float)
-    i = int(np.argmax(v))
+    i = int(np.argmax(v)) if around is None else int(around)
     thr = level * v[i]
     lo, hi = i, i
     while lo > 0 and v[lo - 1] >= thr:
         lo -= 1
     while hi < v.size - 1 and v[hi + 1] >= thr:
         hi += 1
-    w = v[lo:hi + 1] - thr + 1e-12
-    return float(np.sum(a[lo:hi + 1] * w) / np.sum(w))
+    seg = v[lo:hi + 1]
+    w = seg - thr + 1e-12
+    angle = float(np.sum(a[lo:hi + 1] * w) / np.sum(w))
+    top = np.sort(seg)[-max(1, seg.size // 3):]
+    return angle, float(top.mean())
+
+
+def peak_angle(angles_rad: np.ndarray, intensity_v: np.ndarray, level: float = 0.95) -> float:
+    """Angle of the scan's maximum (see :func:`peak`)."""
+    return peak(angles_rad, intensity_v, level)[0]
+
+
+def dip(angles_rad: np.ndarray, intensity_v: np.ndarray, noise_v: float | None = None,
+        level: float = 0.05) -> tuple[float, float]:
+    """Angle and intensity of the dip between a double hump's two outermost maxima.
+
+    The angle is the centroid of the samples within ``level`` of the hump-to-dip depth above
+    the minimum, weighted by depth below that level; the intensity is their mean.
+    """
+    v = np.asarray(intensity_v, dtype=float)
+    return _dip_between(np.asarray(angles_rad, dtype=float), v, humps(v, noise_v), level)
 
 
 def dip_angle(angles_rad: np.ndarray, intensity_v: np.ndarray, min_prominence_v: float,
               level: float = 0.05) -> float:
-    """Angle of the dip between a double hump's two outermost maxima: the centroid of the
-    samples within ``level`` of the hump-to-dip depth above the minimum, around it."""
-    a = np.asarray(angles_rad, dtype=float)
+    """Angle of the dip between the two outermost maxima of prominence ``min_prominence_v``."""
     v = np.asarray(intensity_v, dtype=float)
-    pk = maxima(v, min_prominence_v)
+    return _dip_between(np.asarray(angles_rad, dtype=float), v, maxima(v, min_prominence_v), level)[0]
+
+
+def _dip_between(a: np.ndarray, v: np.ndarray, pk: np.ndarray, level: float) -> tuple[float, float]:
     if pk.size < 2:
-        raise ValueError("dip_angle needs two maxima")
-    seg = v[pk[0]:pk[-1] + 1]
-    i = pk[0] + int(np.argmin(seg))
+        raise ValueError("a dip needs two humps")
+    i = pk[0] + int(np.argmin(v[pk[0]:pk[-1] + 1]))
     thr = v[i] + level * (min(v[pk[0]], v[pk[-1]]) - v[i])
     lo, hi = i, i
     while lo > pk[0] and v[lo - 1] <= thr:
@@ -88,4 +135,75 @@ def dip_angle(angles_rad: np.ndarray, intensity_v: np.ndarray, min_prominence_v:
     while hi < pk[-1] and v[hi + 1] <= thr:
         hi += 1
     w = thr - v[lo:hi + 1] + 1e-12
-    return float(np.sum(a[lo:hi + 1] * w) / np.sum(w))
+    return float(np.sum(a[lo:hi + 1] * w) / np.sum(w)), float(v[lo:hi + 1].mean())
+
+
+def cog(angles_rad: np.ndarray, intensity_v: np.ndarray) -> float:
+    """Centre of gravity of the scan (paper A's eq. 1): sum(angle * I) / sum(I), over the
+    readings above the scan's floor; a flat scan's is the middle of its window."""
+    a = np.asarray(angles_rad, dtype=float)
+    v = np.asarray(intensity_v, dtype=float)
+    w = np.clip(v - v.min(), 0.0, None)
+    if w.sum() <= 0:
+        return float(0.5 * (a[0] + a[-1]))
+    return float(np.sum(a * w) / np.sum(w))
+
+
+def intersection(angles_rad: np.ndarray, left_v: np.ndarray, right_v: np.ndarray,
+                 left_peak_rad: float, right_peak_rad: float) -> tuple[float, float] | None:
+    """Where the two sensors' scans cross between their maxima: (angle, intensity), by linear
+    interpolation; None when they do not cross there."""
+    a = np.asarray(angles_rad, dtype=float)
+    lo, hi = sorted((left_peak_rad, right_peak_rad))
+    inside = np.nonzero((a >= lo) & (a <= hi))[0]
+    if inside.size < 2:
+        return None
+    d = np.asarray(left_v, dtype=float)[inside] - np.asarray(right_v, dtype=float)[inside]
+    s = np.sign(d)
+    cross = np.nonzero(s[:-1] * s[1:] < 0)[0]
+    zero = np.nonzero(s == 0)[0]
+    if cross.size == 0 and zero.size == 0:
+        return None
+    if cross.size:
+        # the crossing nearest the middle of the two maxima
+        k = cross[np.argmin(np.abs(a[inside[cross]] - 0.5 * (lo + hi)))]
+        i, j = inside[k], inside[k + 1]
+        t = d[k] / (d[k] - d[k + 1])
+    else:
+        i = j = inside[zero[np.argmin(np.abs(a[inside[zero]] - 0.5 * (lo + hi)))]]
+        t = 0.0
+    angle = a[i] + t * (a[j] - a[i])
+    level = float(np.interp(angle, a, left_v) + np.interp(angle, a, right_v)) / 2
+    return float(angle), level
+
+
+@dataclass(frozen=True)
+class Central:
+    """The papers' "centre" of a scan: the maximum, or the dip of a double hump."""
+
+    angle_rad: float
+    intensity_v: float
+    double_humped: bool
+
+
+def central(angles_rad: np.ndarray, intensity_v: np.ndarray, noise_v: float | None = None) -> Central:
+    """Centre angle and central intensity, the dip when the scan is double-humped."""
+    v = np.asarray(intensity_v, dtype=float)
+    pk = humps(v, noise_v)
+    if pk.size >= 2:
+        angle, level = dip(angles_rad, v, noise_v)
+        return Central(angle, level, True)
+    angle, level = peak(angles_rad, v)
+    return Central(angle, level, False)
+
+
+def central_reading(intensity_v: np.ndarray, double_humped: bool, min_prominence_v: float) -> float:
+    """The central intensity of a noise-free scan whose type is known: the maximum, or for a
+    double hump the dip between the two outermost maxima (the maximum when they merged)."""
+    v = np.asarray(intensity_v, dtype=float)
+    if not double_humped:
+        return float(v.max())
+    pk = maxima(v, min_prominence_v)
+    if pk.size < 2:
+        return float(v.max())
+    return float(v[pk[0]:pk[-1] + 1].min())

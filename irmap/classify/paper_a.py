@@ -1,0 +1,115 @@
+"""Paper A (Aytaç & Barshan, IROS 2002): one sensor against reference scans.
+
+Check saturation first. Unsaturated scans are compared with one reference per type, the
+ones whose central intensities are nearest to the observed scan's (a sorted search, so the
+cost does not grow with the number of references):
+
+- least squares: the reference interpolated between the two whose central intensities
+  bracket the observed one, aligned on the centre angle (max/dip, or centre of gravity);
+  the smallest squared error wins; range by linear interpolation on the type's
+  central-intensity-against-distance curve, azimuth from the centre angle;
+- matched filter: cross-correlation with the nearest reference, normalised by the square
+  root of its energy; the highest peak wins, its lag is the azimuth, and the range comes from
+  the intensity at that azimuth on the curve.
+
+Saturated scans are compared with every saturated reference; the best match gives the type
+and its range (accuracy limited to the reference step). Several sensors are used jointly
+(errors and correlations summed over sensors).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..detection import TARGET_TYPES
+from ..references import ReferenceLibrary
+from .base import Estimate, scan_centre, shift
+
+__all__ = ["LeastSquares", "MatchedFilter"]
+
+
+class LeastSquares:
+    """Least squares against interpolated references; ``variant`` is "maxdip" or "cog"."""
+
+    def __init__(self, variant: str = "maxdip"):
+        if variant not in ("maxdip", "cog"):
+            raise ValueError(f"variant must be maxdip or cog, got {variant!r}")
+        self.variant = variant
+        self.name = f"ls-{variant}"
+
+    def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray) -> Estimate:
+        theta, level, _ = scan_centre(angles, scan, lib.noise_v, self.variant)
+        saturated = level >= lib.saturation_v - lib.saturation_tol_v
+        curve = "cog" if self.variant == "cog" else "central"
+        errors, ranges, azimuths = np.full(4, np.inf), np.full(4, np.nan), np.full(4, np.nan)
+        for k, kind in enumerate(TARGET_TYPES):
+            r = lib[kind]
+            centres = r.cog_rad if self.variant == "cog" else r.centre_rad
+            if saturated:
+                cands = np.nonzero(r.saturated)[0]
+                if cands.size == 0:
+                    continue
+                errs = [np.sum((scan - shift(angles, r.scans[j], theta - centres[j])) ** 2) for j in cands]
+                best = int(np.argmin(errs))
+                errors[k], ranges[k] = errs[best], r.range_m[cands[best]]
+                azimuths[k] = theta - centres[cands[best]]
+                continue
+            lo, hi, t = lib.bracket(kind, level, curve)
+            ref = lib.blend(kind, lo, hi, t)
+            tc = min(max(t, 0.0), 1.0)
+            centre = (1 - tc) * centres[lo] + tc * centres[hi]
+            errors[k] = np.sum((scan - shift(angles, ref, theta - centre)) ** 2)
+            ranges[k] = lib.range_from_central(kind, level, curve)
+            azimuths[k] = theta - centre
+        k = int(np.argmin(errors))
+        scores = -errors / max(float(errors[k]), 1e-12)
+        return Estimate(TARGET_TYPES[k], float(ranges[k]), float(azimuths[k]), scores, saturated)
+
+
+class MatchedFilter:
+    """Cross-correlation with the nearest reference of each type."""
+
+    name = "matched"
+
+    def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray) -> Estimate:
+        theta, level, _ = scan_centre(angles, scan, lib.noise_v)
+        saturated = level >= lib.saturation_v - lib.saturation_tol_v
+        step = float(np.median(np.diff(angles)))
+        peaks, lags, ranges = np.full(4, -np.inf), np.zeros(4), np.full(4, np.nan)
+        for k, kind in enumerate(TARGET_TYPES):
+            r = lib[kind]
+            cands = np.nonzero(r.saturated)[0] if saturated else [lib.nearest(kind, level)]
+            for j in cands:
+                y, lag = _correlate(scan, r.scans[j])
+                if y > peaks[k]:
+                    peaks[k], lags[k] = y, lag
+                    ranges[k] = r.range_m[j] if saturated else np.nan
+        k = int(np.argmax(peaks))
+        kind = TARGET_TYPES[k]
+        azimuth = lags[k] * step
+        if not saturated:
+            if scan.shape[0] == 1:          # the paper: the intensity at the azimuth estimate
+                at = float(np.interp(azimuth, angles, scan[0]))
+            else:                           # a pair reads its centre off both sensors
+                at = level
+            ranges[k] = lib.range_from_central(kind, at)
+        scores = peaks / max(float(peaks[k]), 1e-12)
+        return Estimate(kind, float(ranges[k]), float(azimuth), scores, saturated)
+
+
+def _correlate(scan: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
+    """Peak of sum over sensors of the cross-correlation of ``scan`` with ``ref``, divided by
+    sqrt(energy of ref), and its lag in samples (parabolic interpolation between lags)."""
+    p = scan.shape[-1]
+    n = 1 << int(np.ceil(np.log2(2 * p)))
+    spec = np.fft.rfft(scan, n) * np.conj(np.fft.rfft(ref, n))
+    corr = np.fft.irfft(spec.sum(axis=0), n)
+    corr = np.concatenate([corr[-(p - 1):], corr[:p]])      # lags -(p-1) .. p-1
+    i = int(np.argmax(corr))
+    frac = 0.0
+    if 0 < i < corr.size - 1:
+        a, b, c = corr[i - 1], corr[i], corr[i + 1]
+        den = a - 2 * b + c
+        frac = 0.5 * (a - c) / den if den < 0 else 0.0
+    energy = float(np.sqrt(np.sum(ref ** 2)))
+    return float(corr[i] / max(energy, 1e-12)), float(i - (p - 1) + frac)
