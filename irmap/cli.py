@@ -12,6 +12,8 @@ import os
 import sys
 from pathlib import Path
 
+import numpy as np
+
 __all__ = ["main"]
 
 
@@ -43,6 +45,33 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
 
 
+def _seed_range(text: str) -> list[int]:
+    try:
+        a, _, b = text.partition("-")
+        lo, hi = int(a), int(b or a)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seeds as A-B, got {text!r}") from None
+    if lo < 0 or hi < lo:
+        raise argparse.ArgumentTypeError(f"expected 0 <= A <= B, got {text!r}")
+    return list(range(lo, hi + 1))
+
+
+def _fraction(text: str) -> float:
+    value = _positive(text) if text.strip() not in ("0", "0.0") else 0.0
+    if value >= 1:
+        raise argparse.ArgumentTypeError(f"expected a fraction below 1, got {text!r}")
+    return value
+
+
+def _add_method_options(p: argparse.ArgumentParser, allow_all: bool = False) -> None:
+    from .classify import METHODS
+
+    p.add_argument("--method", required=True, choices=METHODS + (("all",) if allow_all else ()),
+                   help="all: every method on the same datasets, with a summary" if allow_all else None)
+    p.add_argument("--thresholds", choices=("learned", "paper"), default="learned",
+                   help="rules only: thresholds determined from the references (default) or paper B's 6.75 deg / 0.65")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="irmap", description="Infrared feature mapping with IR turntable scans.")
     parser.add_argument("--version", action="version", version=f"irmap {_version()}")
@@ -63,6 +92,28 @@ def build_parser() -> argparse.ArgumentParser:
     rng = sub.add_parser("ranges", help="print each target type's maximum detectable range",
                          description="Maximum detectable range per type and rig, with the criterion used.")
     _add_config_options(rng)
+
+    cls = sub.add_parser("classify", help="classify and locate every scan of a dataset",
+                         description="Classify each scan of DATASET against the reference set REFS; one "
+                                     "result per scan: type, range_cm, azimuth_deg, confidence.")
+    cls.add_argument("dataset", metavar="DATASET", help="scans to classify (NAME.npz, see docs/formats.md)")
+    cls.add_argument("--refs", required=True, metavar="REFS", help="reference scans (NAME.npz)")
+    _add_method_options(cls)
+    cls.add_argument("--json", action="store_true", help="print a JSON list of {type, range_cm, azimuth_deg, confidence}")
+
+    ev = sub.add_parser("evaluate", help="score a method on a paper's protocol, beside the paper's figures",
+                        description="Simulate a protocol's references and test set (or take given ones), classify the "
+                                    "tests and print the confusion matrix and errors in the papers' layout.")
+    ev.add_argument("--protocol", required=True, choices=("paper-a", "paper-b"))
+    _add_method_options(ev, allow_all=True)
+    ev.add_argument("--seed", type=_seed, default=0, help="seed of the simulated datasets (default 0)")
+    ev.add_argument("--seeds", type=_seed_range, metavar="A-B", help="several seeds, pooled (e.g. 0-4)")
+    ev.add_argument("--reflectivity-spread", type=_fraction, default=0.0, metavar="F",
+                    help="test targets' reflectivity drawn in [1-F, 1+F] of the references' (the harder set)")
+    ev.add_argument("--refs", metavar="REFS", help="reference dataset instead of simulating one")
+    ev.add_argument("--tests", metavar="TESTS", help="test dataset instead of simulating one")
+    ev.add_argument("--json", action="store_true", help="print the report as JSON")
+    _add_config_options(ev)
 
     fig = sub.add_parser("figures", help="draw the analogues of paper A's Figures 3-7 and paper B's Figure 3",
                          description="Simulate reference scans and draw them as PNG files.")
@@ -149,6 +200,90 @@ def _cmd_figures(args) -> int:
     return 0
 
 
+def _classifier(refs, args):
+    from .classify import Classifier
+
+    return Classifier(refs, args.method, thresholds=args.thresholds)
+
+
+def _cmd_classify(args) -> int:
+    import json
+
+    from .dataset import load
+
+    scans, refs = load(args.dataset), load(args.refs)
+    clf = _classifier(refs, args)
+    dets = clf.classify(scans)
+    if args.json:
+        print(json.dumps([d.as_json() for d in dets]))
+        return 0
+    known = np.any(scans.truth_type != "")
+    print(f"{'scan':>5} {'type':<10}{'range cm':>9}{'azim deg':>10}{'conf':>7}" + ("   truth" if known else ""))
+    for i, d in enumerate(dets):
+        j = d.as_json()
+        rng = "-" if j["range_cm"] is None else f"{j['range_cm']:.2f}"
+        az = "-" if j["azimuth_deg"] is None else f"{j['azimuth_deg']:.2f}"
+        line = f"{i:>5} {d.type:<10}{rng:>9}{az:>10}{j['confidence']:>7.3f}"
+        if known and scans.truth_type[i]:
+            line += (f"   {scans.truth_type[i]} {scans.truth_range_m[i] * 100:.2f} cm "
+                     f"{math.degrees(scans.truth_azimuth_rad[i]):.2f} deg")
+        print(line)
+    return 0
+
+
+def _cmd_evaluate(args) -> int:
+    import json
+
+    from .classify import METHODS, Classifier
+    from .dataset import load
+    from .evaluate import PAPER_FIGURES, combine, format_report, public, score
+
+    n_sensors = 1 if args.protocol == "paper-a" else 2
+    methods = [m for m in METHODS if not (m == "rules" and n_sensors == 1)] if args.method == "all" else [args.method]
+    if args.method == "rules" and n_sensors == 1:
+        raise ConfigErrorForCli("the rules method needs two sensors: use --protocol paper-b")
+    if (args.refs is None) != (args.tests is None):
+        raise ConfigErrorForCli("give both --refs and --tests, or neither")
+    seeds = [None] if args.refs else (args.seeds or [args.seed])
+    lab = None if args.refs else _lab(args)
+    reports = {m: [] for m in methods}
+    for seed in seeds:
+        if args.refs:
+            refs, tests = load(args.refs), load(args.tests)
+        else:
+            refs = lab.references(n_sensors, seed)
+            make = lab.paper_a if args.protocol == "paper-a" else lab.paper_b
+            tests = make(seed, reflectivity_spread=args.reflectivity_spread)
+        for m in methods:
+            clf = Classifier(refs, m, thresholds=args.thresholds)
+            reports[m].append(score(clf.classify(tests), tests))
+    pooled = {m: (combine(r) if len(r) > 1 else r[0]) for m, r in reports.items()}
+    if args.json:
+        out = {m: public(r) | {"protocol": args.protocol, "method": m, "seeds": seeds,
+                               "reflectivity_spread": args.reflectivity_spread} for m, r in pooled.items()}
+        print(json.dumps(out if args.method == "all" else out[args.method], indent=2))
+        return 0
+    src = f"given datasets {args.tests}" if args.refs else "simulated, seed" + (
+        f"s {seeds[0]}-{seeds[-1]} pooled" if len(seeds) > 1 else f" {seeds[0]}")
+    spread = f", reflectivity +-{args.reflectivity_spread:.0%}" if args.reflectivity_spread else ""
+    for m, report in pooled.items():
+        thr = f" ({args.thresholds} thresholds)" if m == "rules" else ""
+        print(format_report(report, args.protocol, m,
+                            f"{args.protocol}, method {m}{thr}, {report['n']} scans ({src}{spread})"))
+        print()
+    if len(pooled) > 1:
+        print(f"{'method':<11}{'correct %':>10}{'range cm':>10}{'azim deg':>10}   paper: correct %, range cm, azim deg")
+        for m, r in pooled.items():
+            p = PAPER_FIGURES.get((args.protocol, m))
+            ref = f"{100 * p['accuracy']:.1f}, {p['range_mae_cm']:.2f}, {p['azimuth_mae_deg']:.2f}" if p else "-"
+            print(f"{m:<11}{100 * r['accuracy']:>10.1f}{r['range_mae_cm']:>10.2f}{r['azimuth_mae_deg']:>10.2f}   {ref}")
+    return 0
+
+
+class ConfigErrorForCli(Exception):
+    """A bad combination of command-line options."""
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from irmap_robot.config import ConfigError
@@ -156,8 +291,9 @@ def main(argv: list[str] | None = None) -> int:
     from .dataset import DatasetError
 
     try:
-        return {"simulate": _cmd_simulate, "ranges": _cmd_ranges, "figures": _cmd_figures}[args.command](args)
-    except (ConfigError, DatasetError) as exc:
+        return {"simulate": _cmd_simulate, "ranges": _cmd_ranges, "figures": _cmd_figures,
+                "classify": _cmd_classify, "evaluate": _cmd_evaluate}[args.command](args)
+    except (ConfigError, DatasetError, ConfigErrorForCli) as exc:
         print(f"irmap: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:              # the reader went away (| head): not an error

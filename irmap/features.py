@@ -36,7 +36,9 @@ def maxima(intensity_v: np.ndarray, min_prominence_v: float) -> np.ndarray:
     v = np.asarray(intensity_v, dtype=float)
     prom = max(min_prominence_v, 1e-12)
     base = min(0.0, float(v.min()))
-    idx, _ = find_peaks(np.concatenate(([base], v, [base])), prominence=prom)
+    # a hump reaches at least its prominence above the floor: pruning by height first spares
+    # find_peaks the prominence of every noise ripple
+    idx, _ = find_peaks(np.concatenate(([base], v, [base])), height=base + prom, prominence=prom)
     kept: list[list[int]] = []          # runs of maxima that no deep enough dip separates
     for i in idx - 1:
         if kept:
@@ -75,50 +77,68 @@ def humps(intensity_v: np.ndarray, noise_v: float | None = None) -> np.ndarray:
     return maxima(v, max(_HUMP_FRACTION * float(v.max()), _HUMP_SIGMAS * sigma))
 
 
-def peak(angles_rad: np.ndarray, intensity_v: np.ndarray, level: float = 0.95,
+def peak(angles_rad: np.ndarray, intensity_v: np.ndarray, level: float = 0.9,
          around: int | None = None) -> tuple[float, float]:
     """Angle and intensity of a maximum, between grid points.
 
-    The angle is the centroid, weighted by height above ``level`` x max, of the contiguous
-    samples around the maximum that stand above that level: a flat (saturated) top gives its
-    middle, and noise on a rounded top averages out. ``around`` picks the maximum nearest to
-    that index instead of the global one. The intensity is the mean of those samples' top
-    third (an unbiased height for noisy tops).
+    The contiguous samples around the maximum that stand above ``level`` x max are fitted
+    with a parabola by least squares; its vertex gives the angle and the height, which
+    averages out noise on a rounded top. A flat (saturated) top gives its middle and its
+    level. ``around`` picks the maximum nearest to that index instead of the global one.
     """
     a = np.asarray(angles_rad, dtype=float)
     v = np.asarray(intensity_v, dtype=float)
     i = int(np.argmax(v)) if around is None else int(around)
-    thr = level * v[i]
-    lo, hi = i, i
-    while lo > 0 and v[lo - 1] >= thr:
-        lo -= 1
-    while hi < v.size - 1 and v[hi + 1] >= thr:
-        hi += 1
-    seg = v[lo:hi + 1]
-    w = seg - thr + 1e-12
-    angle = float(np.sum(a[lo:hi + 1] * w) / np.sum(w))
-    top = np.sort(seg)[-max(1, seg.size // 3):]
-    return angle, float(top.mean())
+    top = v[i]
+    lo, hi = _run_around(v >= level * top, i)
+    flat_lo, flat_hi = _run_around(v >= top - 1e-9, i)
+    if flat_hi - flat_lo >= 2 or hi - lo < 4:          # a plateau, or too few samples to fit
+        lo, hi = (flat_lo, flat_hi) if flat_hi - flat_lo >= 2 else (lo, hi)
+        return float(0.5 * (a[lo] + a[hi])), float(v[lo:hi + 1].mean())
+    return _vertex(a, v, lo, hi, i, maximum=True)
 
 
-def peak_angle(angles_rad: np.ndarray, intensity_v: np.ndarray, level: float = 0.95) -> float:
+def _vertex(a: np.ndarray, v: np.ndarray, lo: int, hi: int, i: int, maximum: bool) -> tuple[float, float]:
+    """Vertex of the least-squares parabola through samples lo..hi (x measured from a[i]);
+    falls back on sample i when the fit opens the wrong way."""
+    x = a[lo:hi + 1] - a[i]
+    y = v[lo:hi + 1]
+    x2 = x * x
+    s = [x.size, x.sum(), x2.sum(), (x2 * x).sum(), (x2 * x2).sum()]
+    m = np.array([[s[0], s[1], s[2]], [s[1], s[2], s[3]], [s[2], s[3], s[4]]])
+    try:
+        c0, c1, c2 = np.linalg.solve(m, np.array([y.sum(), (x * y).sum(), (x2 * y).sum()]))
+    except np.linalg.LinAlgError:
+        return float(a[i]), float(v[i])
+    if (c2 >= 0) if maximum else (c2 <= 0):
+        return float(a[i]), float(v[i])
+    xv = min(max(-c1 / (2 * c2), x[0]), x[-1])
+    return float(a[i] + xv), float(c0 + c1 * xv + c2 * xv * xv)
+
+
+def peak_angle(angles_rad: np.ndarray, intensity_v: np.ndarray, level: float = 0.9) -> float:
     """Angle of the scan's maximum (see :func:`peak`)."""
     return peak(angles_rad, intensity_v, level)[0]
 
 
-def dip(angles_rad: np.ndarray, intensity_v: np.ndarray, noise_v: float | None = None,
-        level: float = 0.05) -> tuple[float, float]:
-    """Angle and intensity of the dip between a double hump's two outermost maxima.
+def _run_around(flags: np.ndarray, i: int) -> tuple[int, int]:
+    """First and last index of the run of True in ``flags`` that holds index ``i``."""
+    left = np.flatnonzero(~flags[:i])
+    right = np.flatnonzero(~flags[i:])
+    return (int(left[-1]) + 1 if left.size else 0), (i + int(right[0]) - 1 if right.size else flags.size - 1)
 
-    The angle is the centroid of the samples within ``level`` of the hump-to-dip depth above
-    the minimum, weighted by depth below that level; the intensity is their mean.
-    """
+
+def dip(angles_rad: np.ndarray, intensity_v: np.ndarray, noise_v: float | None = None,
+        level: float = 0.15) -> tuple[float, float]:
+    """Angle and intensity of the dip between a double hump's two outermost maxima: the
+    vertex of a least-squares parabola through the samples within ``level`` of the
+    hump-to-dip depth above the minimum."""
     v = np.asarray(intensity_v, dtype=float)
     return _dip_between(np.asarray(angles_rad, dtype=float), v, humps(v, noise_v), level)
 
 
 def dip_angle(angles_rad: np.ndarray, intensity_v: np.ndarray, min_prominence_v: float,
-              level: float = 0.05) -> float:
+              level: float = 0.15) -> float:
     """Angle of the dip between the two outermost maxima of prominence ``min_prominence_v``."""
     v = np.asarray(intensity_v, dtype=float)
     return _dip_between(np.asarray(angles_rad, dtype=float), v, maxima(v, min_prominence_v), level)[0]
@@ -129,13 +149,13 @@ def _dip_between(a: np.ndarray, v: np.ndarray, pk: np.ndarray, level: float) -> 
         raise ValueError("a dip needs two humps")
     i = pk[0] + int(np.argmin(v[pk[0]:pk[-1] + 1]))
     thr = v[i] + level * (min(v[pk[0]], v[pk[-1]]) - v[i])
-    lo, hi = i, i
-    while lo > pk[0] and v[lo - 1] <= thr:
-        lo -= 1
-    while hi < pk[-1] and v[hi + 1] <= thr:
-        hi += 1
-    w = thr - v[lo:hi + 1] + 1e-12
-    return float(np.sum(a[lo:hi + 1] * w) / np.sum(w)), float(v[lo:hi + 1].mean())
+    lo, hi = _run_around(v <= thr, i)
+    lo, hi = max(lo, int(pk[0])), min(hi, int(pk[-1]))
+    flat_lo, flat_hi = _run_around(v <= v[i] + 1e-9, i)
+    if flat_hi - flat_lo >= 2 or hi - lo < 4:          # a saturated dip, or too few samples
+        lo, hi = (max(flat_lo, lo), min(flat_hi, hi)) if flat_hi - flat_lo >= 2 else (lo, hi)
+        return float(0.5 * (a[lo] + a[hi])), float(v[lo:hi + 1].mean())
+    return _vertex(a, v, lo, hi, i, maximum=False)
 
 
 def cog(angles_rad: np.ndarray, intensity_v: np.ndarray) -> float:

@@ -41,3 +41,12 @@ def dual_grid():
 @pytest.fixture(scope="session")
 def wide_grid():
     return np.radians(np.linspace(-120.0, 120.0, 1601))
+
+
+@pytest.fixture(scope="session")
+def protocol_sets(small_lab):
+    """References of both rigs and small paper-A / paper-B test sets (seed 11)."""
+    p = dataclasses.replace(small_lab.protocol, a_per_type=6, b_per_type=6)
+    lab = Lab(small_lab.sensor, small_lab.targets, p)
+    return {"refs-single": lab.references(1, 11), "refs-dual": lab.references(2, 11),
+            "paper-a": lab.paper_a(11), "paper-b": lab.paper_b(11)}

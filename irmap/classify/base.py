@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..features import central, cog
+from ..features import _dip_between, cog, humps, peak
 
-__all__ = ["Estimate", "shift", "scan_centre"]
+__all__ = ["Estimate", "shift", "scan_centre", "summarize", "SensorSummary"]
 
 
 @dataclass(frozen=True)
@@ -34,24 +34,52 @@ def shift(angles_rad: np.ndarray, scan: np.ndarray, by_rad: float) -> np.ndarray
     return np.stack([np.interp(angles_rad - by_rad, angles_rad, v, left=0.0, right=0.0) for v in scan])
 
 
-def scan_centre(angles_rad: np.ndarray, scan: np.ndarray, noise_v: float, variant: str = "maxdip") -> tuple[float, float, bool]:
-    """Centre angle and central intensity of a scan ``(s, p)``, averaged over its sensors,
-    and whether any sensor is double-humped. ``variant="cog"`` takes the centre of gravity
-    and the intensity there instead of the maximum (dip)."""
-    angles, levels, double = [], [], False
-    live = [v for v in scan if v.max() > 0] or list(scan)      # a sensor that saw nothing says nothing
-    for v in live:
+@dataclass(frozen=True)
+class SensorSummary:
+    """One sensor's scan, summarised once: its humps, its centre (the dip of a double hump,
+    else the maximum) and its maximum."""
+
+    humps: np.ndarray
+    centre_rad: float
+    central_v: float
+    peak_rad: float
+    peak_v: float
+
+    @property
+    def double_humped(self) -> bool:
+        return self.humps.size >= 2
+
+
+def summarize(angles_rad: np.ndarray, scan: np.ndarray, noise_v: float) -> list[SensorSummary]:
+    """A :class:`SensorSummary` per sensor of ``scan (s, p)``; a sensor that saw nothing
+    summarises as zeros at the window's middle."""
+    out = []
+    for v in scan:
         if v.max() <= 0:
-            angles.append(0.0)
-            levels.append(0.0)
+            mid = float(0.5 * (angles_rad[0] + angles_rad[-1]))
+            out.append(SensorSummary(np.zeros(0, dtype=int), mid, 0.0, mid, 0.0))
             continue
-        c = central(angles_rad, v, noise_v)
-        double |= c.double_humped
-        if variant == "cog":
-            a = cog(angles_rad, v)
-            angles.append(a)
-            levels.append(float(np.interp(a, angles_rad, v)))
+        pk = humps(v, noise_v)
+        pa, pv = peak(angles_rad, v)
+        if pk.size >= 2:
+            ca, cv = _dip_between(angles_rad, v, pk, 0.15)
         else:
-            angles.append(c.angle_rad)
-            levels.append(c.intensity_v)
-    return float(np.mean(angles)), float(np.mean(levels)), double
+            ca, cv = pa, pv
+        out.append(SensorSummary(pk, ca, cv, pa, pv))
+    return out
+
+
+def scan_centre(angles_rad: np.ndarray, scan: np.ndarray, noise_v: float, variant: str = "maxdip",
+                summary: list[SensorSummary] | None = None) -> tuple[float, float, bool]:
+    """Centre angle and central intensity of a scan ``(s, p)``, averaged over the sensors that
+    saw something, and whether any sensor is double-humped. ``variant="cog"`` takes the
+    centre of gravity and the intensity there instead of the maximum (dip)."""
+    summary = summary or summarize(angles_rad, scan, noise_v)
+    live = [(v, m) for v, m in zip(scan, summary) if m.peak_v > 0] or list(zip(scan, summary))
+    if variant == "cog":
+        angles = [cog(angles_rad, v) for v, _ in live]
+        levels = [float(np.interp(a, angles_rad, v)) for a, (v, _) in zip(angles, live)]
+    else:
+        angles = [m.centre_rad for _, m in live]
+        levels = [m.central_v for _, m in live]
+    return float(np.mean(angles)), float(np.mean(levels)), any(m.double_humped for m in summary)

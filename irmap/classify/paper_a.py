@@ -71,19 +71,38 @@ class MatchedFilter:
 
     name = "matched"
 
+    def __init__(self):
+        self._spectra: dict = {}
+
+    def _spectra_of(self, lib: ReferenceLibrary, kind: str, idx: np.ndarray, n: int):
+        """Conjugate spectra ``(m, s, f)`` and sqrt(energy) ``(m,)`` of references ``idx``
+        (computed once per library, grid and type)."""
+        key = (id(lib), kind, n)
+        if key not in self._spectra:
+            refs = lib[kind].scans
+            self._spectra[key] = (np.conj(np.fft.rfft(refs, n, axis=-1)), np.sqrt(np.sum(refs ** 2, axis=(1, 2))))
+        conj, energy = self._spectra[key]
+        return conj[idx], energy[idx]
+
     def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray) -> Estimate:
         theta, level, _ = scan_centre(angles, scan, lib.noise_v)
         saturated = level >= lib.saturation_v - lib.saturation_tol_v
         step = float(np.median(np.diff(angles)))
+        p = scan.shape[-1]
+        n = 1 << int(np.ceil(np.log2(2 * p)))
+        spec = np.fft.rfft(scan, n)
         peaks, lags, ranges = np.full(4, -np.inf), np.zeros(4), np.full(4, np.nan)
         for k, kind in enumerate(TARGET_TYPES):
             r = lib[kind]
-            cands = np.nonzero(r.saturated)[0] if saturated else [lib.nearest(kind, level)]
-            for j in cands:
-                y, lag = _correlate(scan, r.scans[j])
-                if y > peaks[k]:
-                    peaks[k], lags[k] = y, lag
-                    ranges[k] = r.range_m[j] if saturated else np.nan
+            cands = np.nonzero(r.saturated)[0] if saturated else np.array([lib.nearest(kind, level)])
+            if cands.size == 0:
+                continue
+            conj, energy = self._spectra_of(lib, kind, cands, n)         # (m, s, f), (m,)
+            corr = np.fft.irfft(np.einsum("sf,msf->mf", spec, conj), n)   # (m, n)
+            corr = np.concatenate([corr[:, -(p - 1):], corr[:, :p]], axis=1) / np.maximum(energy, 1e-12)[:, None]
+            m, i = np.unravel_index(int(np.argmax(corr)), corr.shape)
+            peaks[k], lags[k] = corr[m, i], i - (p - 1) + _vertex(corr[m], i)
+            ranges[k] = r.range_m[cands[m]] if saturated else np.nan
         k = int(np.argmax(peaks))
         kind = TARGET_TYPES[k]
         azimuth = lags[k] * step
@@ -97,19 +116,11 @@ class MatchedFilter:
         return Estimate(kind, float(ranges[k]), float(azimuth), scores, saturated)
 
 
-def _correlate(scan: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
-    """Peak of sum over sensors of the cross-correlation of ``scan`` with ``ref``, divided by
-    sqrt(energy of ref), and its lag in samples (parabolic interpolation between lags)."""
-    p = scan.shape[-1]
-    n = 1 << int(np.ceil(np.log2(2 * p)))
-    spec = np.fft.rfft(scan, n) * np.conj(np.fft.rfft(ref, n))
-    corr = np.fft.irfft(spec.sum(axis=0), n)
-    corr = np.concatenate([corr[-(p - 1):], corr[:p]])      # lags -(p-1) .. p-1
-    i = int(np.argmax(corr))
-    frac = 0.0
-    if 0 < i < corr.size - 1:
-        a, b, c = corr[i - 1], corr[i], corr[i + 1]
+def _vertex(y: np.ndarray, i: int) -> float:
+    """Offset of the parabola's vertex through y[i-1], y[i], y[i+1] from i (0 at the ends)."""
+    if 0 < i < y.size - 1:
+        a, b, c = y[i - 1], y[i], y[i + 1]
         den = a - 2 * b + c
-        frac = 0.5 * (a - c) / den if den < 0 else 0.0
-    energy = float(np.sqrt(np.sum(ref ** 2)))
-    return float(corr[i] / max(energy, 1e-12)), float(i - (p - 1) + frac)
+        if den < 0:
+            return float(0.5 * (a - c) / den)
+    return 0.0

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..detection import UNDECIDED
-from ..features import dip, humps, intersection, peak
+from ..features import intersection, peak
 from ..references import ReferenceLibrary
-from .base import Estimate, scan_centre
+from .base import Estimate, SensorSummary, scan_centre, summarize
 
 __all__ = ["Rules", "RuleThresholds"]
 
@@ -87,28 +87,29 @@ class Rules:
         return self._learned[key]
 
     def decide(self, angles: np.ndarray, scan: np.ndarray, noise_v: float,
-               thresholds: RuleThresholds = RuleThresholds()) -> tuple[str, float]:
+               thresholds: RuleThresholds = RuleThresholds(),
+               summary: list[SensorSummary] | None = None) -> tuple[str, float]:
         """The rules' type and azimuth for a pair ``scan (2, p)``."""
         if scan.shape[0] != 2:
             raise ValueError("the rules need a two-sensor scan")
-        left, right = scan
-        if all(humps(v, noise_v).size >= 2 for v in scan):
-            return "corner", 0.5 * (dip(angles, left, noise_v)[0] + dip(angles, right, noise_v)[0])
-        (al, il), (ar, ir) = peak(angles, left), peak(angles, right)
-        azimuth = 0.5 * (al + ar)
-        if abs(al - ar) < thresholds.plane_max_separation_rad:
+        left, right = summary or summarize(angles, scan, noise_v)
+        if left.double_humped and right.double_humped:
+            return "corner", 0.5 * (left.centre_rad + right.centre_rad)
+        azimuth = 0.5 * (left.peak_rad + right.peak_rad)
+        if abs(left.peak_rad - right.peak_rad) < thresholds.plane_max_separation_rad:
             return "plane", azimuth
-        cross = intersection(angles, left, right, al, ar)
+        cross = intersection(angles, scan[0], scan[1], left.peak_rad, right.peak_rad)
         if cross is None:
             return UNDECIDED, azimuth
-        ratio = cross[1] / (0.5 * (il + ir))
+        ratio = cross[1] / (0.5 * (left.peak_v + right.peak_v))
         return ("edge" if ratio > thresholds.edge_min_ratio else "cylinder"), azimuth
 
     def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray) -> Estimate:
-        kind, azimuth = self.decide(angles, scan, lib.noise_v, self.thresholds_for(lib))
+        summary = summarize(angles, scan, lib.noise_v)
+        kind, azimuth = self.decide(angles, scan, lib.noise_v, self.thresholds_for(lib), summary)
         if kind == UNDECIDED:
             return Estimate(kind, math.nan, azimuth)
-        _, level, _ = scan_centre(angles, scan, lib.noise_v)
+        _, level, _ = scan_centre(angles, scan, lib.noise_v, summary=summary)
         saturated = level >= lib.saturation_v - lib.saturation_tol_v
         r = lib[kind]
         if saturated and r.saturated.any():       # the curve is flat there: the saturated span's middle

@@ -1,0 +1,110 @@
+"""Every method on small fixed-seed sets, calibration outputs, and bad input."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from irmap.classify import METHODS, Classifier
+from irmap.classify.paper_b import RuleThresholds
+from irmap.cli import main
+from irmap.dataset import DatasetError, ScanSet, save
+from irmap.evaluate import score
+from irmap.references import ReferenceLibrary
+
+# floors on 24 scans per protocol (seed 11); the issue's floors are for 120/160 scans
+FLOORS = {("paper-a", "ls-maxdip"): 0.93, ("paper-a", "ls-cog"): 0.89, ("paper-a", "matched"): 0.97,
+          ("paper-a", "best"): 1.0, ("paper-b", "rules"): 0.913, ("paper-b", "best"): 1.0}
+
+
+@pytest.mark.parametrize("protocol,method", list(FLOORS))
+def test_accuracy_above_the_floor(protocol_sets, protocol, method):
+    refs = protocol_sets["refs-single" if protocol == "paper-a" else "refs-dual"]
+    tests = protocol_sets[protocol]
+    report = score(Classifier(refs, method).classify(tests), tests)
+    assert report["accuracy"] >= FLOORS[(protocol, method)]
+    if method == "best":
+        assert report["range_mae_cm"] <= 0.3 and report["azimuth_mae_deg"] <= 0.5
+
+
+def test_detections_carry_a_posterior_and_a_covariance(protocol_sets):
+    tests = protocol_sets["paper-b"]
+    for method in METHODS:
+        for d in Classifier(protocol_sets["refs-dual"], method).classify(tests.select(slice(0, 24, 5))):
+            assert d.posterior.shape == (4,) and d.posterior.sum() == pytest.approx(1.0)
+            assert 0.0 <= d.confidence <= 1.0
+            assert np.all(np.linalg.eigvalsh(d.covariance) > 0)
+
+
+def test_learned_thresholds_split_the_references(protocol_sets):
+    lib = ReferenceLibrary(protocol_sets["refs-dual"])
+    t = RuleThresholds.learned(lib)
+    assert 1.0 < math.degrees(t.plane_max_separation_rad) < 8.5     # between planes and edges
+    assert 0.1 < t.edge_min_ratio < 0.54                           # between cylinders and edges
+
+
+def test_sorted_search_brackets_the_central_intensity(protocol_sets):
+    lib = ReferenceLibrary(protocol_sets["refs-single"])
+    r = lib["plane"]
+    live = np.nonzero(~r.saturated)[0]
+    j = live[3]
+    mid = 0.5 * (r.central_v[j] + r.central_v[j + 1])
+    lo, hi, t = lib.bracket("plane", mid)
+    assert {lo, hi} == {j, j + 1} and t == pytest.approx(0.5)
+    assert lib.range_from_central("plane", r.central_v[j]) == pytest.approx(r.range_m[j])
+    # past the farthest reference the curve is extrapolated by one step at most
+    assert r.range_m[-1] < lib.range_from_central("plane", 0.5 * r.central_v[-1]) <= r.range_m[-1] + 0.025 + 1e-9
+
+
+def _set(angles, intensity, kinds):
+    n = intensity.shape[0]
+    return ScanSet(angles, intensity, np.array(kinds), np.full(n, 0.3), np.zeros(n),
+                   sensor_names=("left", "right")[: intensity.shape[1]] if intensity.shape[1] == 2 else ("centre",),
+                   separation_m=0.11 if intensity.shape[1] == 2 else 0.0)
+
+
+def test_bad_input_is_refused_with_the_reason(protocol_sets):
+    refs = protocol_sets["refs-dual"]
+    lacking = refs.select(refs.truth_type != "edge")
+    with pytest.raises(DatasetError, match="lacks type 'edge'"):
+        Classifier(lacking, "best")
+    clf = Classifier(refs, "rules", calibrated=False)
+    single = protocol_sets["paper-a"]
+    with pytest.raises(DatasetError, match="1-sensor scans, but the references have 2"):
+        clf.classify(single)
+    short = _set(np.radians(np.linspace(-5, 5, 8)), np.ones((1, 2, 8)), ["plane"])
+    with pytest.raises(DatasetError, match="too short"):
+        clf.classify(short)
+    away = _set(np.radians(np.linspace(100, 170, 200)), np.ones((1, 2, 200)), ["plane"])
+    with pytest.raises(DatasetError, match="does not match the references"):
+        clf.classify(away)
+    with pytest.raises(DatasetError, match="rules method needs two-sensor"):
+        Classifier(protocol_sets["refs-single"], "rules")
+
+
+def test_a_scan_that_does_not_cross_is_undecided(protocol_sets):
+    lib = ReferenceLibrary(protocol_sets["refs-dual"])
+    a = lib.angles_rad
+    left = 3.0 * np.exp(-0.5 * ((a + 0.2) / 0.05) ** 2)
+    pair = np.stack([left, 0.5 * left])            # maxima far apart? no: same place, never crossing
+    pair[1] = 1.5 * np.exp(-0.5 * ((a - 0.2) / 0.05) ** 2) * 0 + 0.4 * left[::-1] * 0 + 0.3 * left
+    clf = Classifier(lib, "rules", calibrated=False, thresholds=RuleThresholds(math.radians(0.0), 0.5))
+    d = clf.classify_scan(a, pair)
+    assert d.type == "undecided" and d.confidence == 0.0 and math.isnan(d.range_m)
+
+
+def test_classify_cli_json_has_exactly_the_keys(tmp_path, protocol_sets, capsys):
+    save(protocol_sets["refs-dual"], tmp_path / "refs.npz")
+    save(protocol_sets["paper-b"].select(slice(0, 24, 6)), tmp_path / "tests.npz")
+    assert main(["classify", str(tmp_path / "tests.npz"), "--refs", str(tmp_path / "refs.npz"),
+                 "--method", "rules", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out) == 4 and all(set(o) == {"type", "range_cm", "azimuth_deg", "confidence"} for o in out)
+    assert main(["evaluate", "--protocol", "paper-b", "--method", "best", "--refs", str(tmp_path / "refs.npz"),
+                 "--tests", str(tmp_path / "tests.npz"), "--json", "-q"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert {"accuracy", "confusion", "range_mae_cm", "azimuth_mae_deg", "n", "per_type"} <= set(rep)
+    assert rep["n"] == 4 and set(rep["confusion"]) >= {"labels", "matrix"}
+    code = main(["classify", str(tmp_path / "missing.npz"), "--refs", str(tmp_path / "refs.npz"), "--method", "best"])
+    assert code == 2 and "missing" in capsys.readouterr().err
