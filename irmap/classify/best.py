@@ -26,6 +26,8 @@ from .base import Estimate, scan_centre
 
 __all__ = ["TemplateFit"]
 
+_RECENTRES = 6
+
 
 class TemplateFit:
     name = "best"
@@ -35,19 +37,27 @@ class TemplateFit:
         self.neighbours = neighbours          # reference pairs tried either side of the intensity bracket
 
     def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray) -> Estimate:
-        theta0, level, _ = scan_centre(angles, scan, lib.noise_v)
+        _, level, _ = scan_centre(angles, scan, lib.noise_v)
         saturated = level >= lib.saturation_v - lib.saturation_tol_v
         step = float(np.median(np.diff(angles)))
         n_shift = max(2, int(math.ceil(self.search_rad / step)))
-        thetas = theta0 + step * np.arange(-n_shift, n_shift + 1)
-        shifted, mask = _shifted(angles, scan, thetas)                 # (g, s, p), (g, 1, p)
+        offsets = step * np.arange(-n_shift, n_shift + 1)
         costs, ranges, azimuths = np.full(4, np.inf), np.full(4, np.nan), np.full(4, np.nan)
         for k, kind in enumerate(TARGET_TYPES):
             r = lib[kind]
             if r.range_m.size < 2:
                 continue
             pairs = self._pairs(lib, kind, level, saturated)
-            cost, j, t, g = _fit(shifted, mask, r.scans, pairs)
+            # start from the whole-scan cross-correlation with this type's likeliest reference:
+            # robust where a pattern runs out of the window, where the centre is ambiguous
+            centre = _lag_rad(scan, r.scans[pairs[len(pairs) // 2]], step)
+            for _ in range(_RECENTRES):          # follow the optimum if it sits on the window's edge
+                thetas = centre + offsets
+                shifted, mask = _shifted(angles, scan, thetas)         # (g, s, p), (g, 1, p)
+                cost, j, t, g = _fit(shifted, mask, r.scans, pairs)
+                if 0 < g < thetas.size - 1:
+                    break
+                centre = thetas[g]
             theta = _refine(thetas, cost[:, j], g)
             costs[k] = cost[g, j]
             ranges[k] = r.range_m[pairs[j]] + t * (r.range_m[pairs[j] + 1] - r.range_m[pairs[j]])
@@ -68,6 +78,15 @@ class TemplateFit:
             j = min(a, b)
             lo, hi = max(0, j - self.neighbours), min(last, j + self.neighbours)
         return np.arange(lo, hi + 1)
+
+
+def _lag_rad(scan: np.ndarray, ref: np.ndarray, step: float) -> float:
+    """Shift of ``scan (s, p)`` against ``ref (s, p)`` maximising their cross-correlation."""
+    p = scan.shape[-1]
+    n = 1 << int(np.ceil(np.log2(2 * p)))
+    corr = np.fft.irfft((np.fft.rfft(scan, n) * np.conj(np.fft.rfft(ref, n))).sum(axis=0), n)
+    corr = np.concatenate([corr[-(p - 1):], corr[:p]])
+    return float((int(np.argmax(corr)) - (p - 1)) * step)
 
 
 def _shifted(angles, scan, thetas):
