@@ -19,7 +19,7 @@ from irmap.classify import METHODS, Classifier
 from irmap.protocol import Lab
 
 
-def rate(clf, tests, repeat=3):
+def rate(clf, tests, repeat=9):
     clf.classify(tests)                                      # warm caches (grid, spectra)
     best = float("inf")
     for _ in range(repeat):

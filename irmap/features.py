@@ -18,11 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import find_peaks
 
-__all__ = ["maxima", "noise_level", "humps", "peak", "peak_angle", "dip", "dip_angle", "cog",
+__all__ = ["maxima", "maxima_of_rows", "noise_level", "humps", "humps_of_rows", "peak", "peak_angle", "dip", "dip_angle", "cog",
            "intersection", "central_reading", "Central", "central"]
 
 _HUMP_FRACTION = 0.08     # a hump must stand this fraction of the scan's maximum above its saddle
 _HUMP_SIGMAS = 8.0        # ... and this many noise sigmas
+_COARSE_SAMPLES = 200     # humps are looked for on about this many block means
 
 
 def maxima(intensity_v: np.ndarray, min_prominence_v: float) -> np.ndarray:
@@ -33,14 +34,43 @@ def maxima(intensity_v: np.ndarray, min_prominence_v: float) -> np.ndarray:
     several equal plateaus. The ends of the scan count as surroundings at 0 V, so a hump cut
     by the window still counts.
     """
-    v = np.asarray(intensity_v, dtype=float)
-    prom = max(min_prominence_v, 1e-12)
-    base = min(0.0, float(v.min()))
-    # a hump reaches at least its prominence above the floor: pruning by height first spares
-    # find_peaks the prominence of every noise ripple
-    idx, _ = find_peaks(np.concatenate(([base], v, [base])), height=base + prom, prominence=prom)
+    return maxima_of_rows(np.asarray(intensity_v, dtype=float)[None, :], np.array([min_prominence_v]))[0]
+
+
+def maxima_of_rows(rows: np.ndarray, min_prominence_v: np.ndarray) -> list[np.ndarray]:
+    """:func:`maxima` of each row of ``rows (s, p)``, each with its own threshold."""
+    prom = np.maximum(np.asarray(min_prominence_v, dtype=float), 1e-12)
+    out = []
+    for v, pr in zip(rows, prom):
+        if not np.isfinite(pr):
+            out.append(np.zeros(0, dtype=int))
+            continue
+        base = min(0.0, float(v.min()))
+        # a hump reaches at least its prominence above the floor: pruning by height first
+        # spares find_peaks the prominence of every noise ripple
+        idx, _ = find_peaks(np.concatenate(([base], v, [base])), height=base + pr, prominence=pr)
+        out.append(_merge(v, idx - 1, pr))
+    return out
+
+
+def _coarse_maxima(v: np.ndarray, prom: float, block: int) -> np.ndarray:
+    """Humps' maxima found on block means of ``block`` samples (a hump worth counting is
+    many samples wide; averaging only lowers the noise), then placed at the highest sample
+    near each block."""
+    n = v.size // block * block
+    coarse = v[:n].reshape(-1, block).mean(axis=1)
+    base = min(0.0, float(coarse.min()))
+    idx, _ = find_peaks(np.concatenate(([base], coarse, [base])), height=base + prom, prominence=prom)
+    fine = []
+    for b in idx - 1:
+        lo, hi = max(0, (b - 1) * block), min(v.size, (b + 2) * block)
+        fine.append(lo + int(np.argmax(v[lo:hi])))
+    return _merge(v, np.asarray(fine, dtype=int), prom)
+
+
+def _merge(v: np.ndarray, idx: np.ndarray, prom: float) -> np.ndarray:
     kept: list[list[int]] = []          # runs of maxima that no deep enough dip separates
-    for i in idx - 1:
+    for i in idx:
         if kept:
             j = kept[-1][-1]
             if v[j:i + 1].min() > min(v[j], v[i]) - prom:
@@ -70,11 +100,17 @@ def noise_level(intensity_v: np.ndarray) -> float:
 def humps(intensity_v: np.ndarray, noise_v: float | None = None) -> np.ndarray:
     """Indices of the humps' maxima, robust to noise: a hump must rise above its saddle by
     8 % of the scan's maximum and by 8 noise sigmas."""
-    v = np.asarray(intensity_v, dtype=float)
-    if v.max() <= 0:
-        return np.zeros(0, dtype=int)
-    sigma = noise_level(v) if noise_v is None else noise_v
-    return maxima(v, max(_HUMP_FRACTION * float(v.max()), _HUMP_SIGMAS * sigma))
+    return humps_of_rows(np.asarray(intensity_v, dtype=float)[None, :], noise_v)[0]
+
+
+def humps_of_rows(rows: np.ndarray, noise_v: float | None = None) -> list[np.ndarray]:
+    """:func:`humps` of each row of ``rows (s, p)`` (one peak search for all of them)."""
+    tops = rows.max(axis=1)
+    sigma = np.array([noise_level(r) for r in rows]) if noise_v is None else np.full(rows.shape[0], noise_v)
+    prom = np.maximum(_HUMP_FRACTION * tops, _HUMP_SIGMAS * sigma)
+    block = max(1, rows.shape[1] // _COARSE_SAMPLES)
+    return [_coarse_maxima(v, pr, block) if t > 0 else np.zeros(0, dtype=int)
+            for v, pr, t in zip(rows, prom, tops)]
 
 
 def peak(angles_rad: np.ndarray, intensity_v: np.ndarray, level: float = 0.9,
@@ -91,9 +127,12 @@ def peak(angles_rad: np.ndarray, intensity_v: np.ndarray, level: float = 0.9,
     i = int(np.argmax(v)) if around is None else int(around)
     top = v[i]
     lo, hi = _run_around(v >= level * top, i)
-    flat_lo, flat_hi = _run_around(v >= top - 1e-9, i)
-    if flat_hi - flat_lo >= 2 or hi - lo < 4:          # a plateau, or too few samples to fit
-        lo, hi = (flat_lo, flat_hi) if flat_hi - flat_lo >= 2 else (lo, hi)
+    flat = (i > 0 and v[i - 1] >= top - 1e-9) or (i < v.size - 1 and v[i + 1] >= top - 1e-9)
+    if flat:
+        flat_lo, flat_hi = _run_around(v >= top - 1e-9, i)
+        flat = flat_hi - flat_lo >= 2
+    if flat or hi - lo < 4:                            # a plateau, or too few samples to fit
+        lo, hi = (flat_lo, flat_hi) if flat else (lo, hi)
         return float(0.5 * (a[lo] + a[hi])), float(v[lo:hi + 1].mean())
     return _vertex(a, v, lo, hi, i, maximum=True)
 
@@ -104,15 +143,18 @@ def _vertex(a: np.ndarray, v: np.ndarray, lo: int, hi: int, i: int, maximum: boo
     x = a[lo:hi + 1] - a[i]
     y = v[lo:hi + 1]
     x2 = x * x
-    s = [x.size, x.sum(), x2.sum(), (x2 * x).sum(), (x2 * x2).sum()]
-    m = np.array([[s[0], s[1], s[2]], [s[1], s[2], s[3]], [s[2], s[3], s[4]]])
-    try:
-        c0, c1, c2 = np.linalg.solve(m, np.array([y.sum(), (x * y).sum(), (x2 * y).sum()]))
-    except np.linalg.LinAlgError:
+    s0, s1, s2, s3, s4 = float(x.size), float(x.sum()), float(x2.sum()), float(x2 @ x), float(x2 @ x2)
+    t0, t1, t2 = float(y.sum()), float(x @ y), float(x2 @ y)
+    # normal equations of y ~ c0 + c1 x + c2 x^2, solved by Cramer's rule
+    det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2)
+    if abs(det) < 1e-300:
         return float(a[i]), float(v[i])
+    c0 = (t0 * (s2 * s4 - s3 * s3) - s1 * (t1 * s4 - s3 * t2) + s2 * (t1 * s3 - s2 * t2)) / det
+    c1 = (s0 * (t1 * s4 - t2 * s3) - t0 * (s1 * s4 - s3 * s2) + s2 * (s1 * t2 - t1 * s2)) / det
+    c2 = (s0 * (s2 * t2 - s3 * t1) - s1 * (s1 * t2 - s2 * t1) + t0 * (s1 * s3 - s2 * s2)) / det
     if (c2 >= 0) if maximum else (c2 <= 0):
         return float(a[i]), float(v[i])
-    xv = min(max(-c1 / (2 * c2), x[0]), x[-1])
+    xv = min(max(-c1 / (2 * c2), float(x[0])), float(x[-1]))
     return float(a[i] + xv), float(c0 + c1 * xv + c2 * xv * xv)
 
 
@@ -121,11 +163,24 @@ def peak_angle(angles_rad: np.ndarray, intensity_v: np.ndarray, level: float = 0
     return peak(angles_rad, intensity_v, level)[0]
 
 
-def _run_around(flags: np.ndarray, i: int) -> tuple[int, int]:
-    """First and last index of the run of True in ``flags`` that holds index ``i``."""
-    left = np.flatnonzero(~flags[:i])
-    right = np.flatnonzero(~flags[i:])
-    return (int(left[-1]) + 1 if left.size else 0), (i + int(right[0]) - 1 if right.size else flags.size - 1)
+def _run_around(flags: np.ndarray, i: int, window: int = 96) -> tuple[int, int]:
+    """First and last index of the run of True in ``flags`` that holds index ``i`` (looked
+    for near i first: most runs are short)."""
+    n = flags.size
+    lo_w, hi_w = max(0, i - window), min(n, i + window + 1)
+    left = np.flatnonzero(~flags[lo_w:i])
+    right = np.flatnonzero(~flags[i:hi_w])
+    if left.size:
+        lo = lo_w + int(left[-1]) + 1
+    else:
+        left = np.flatnonzero(~flags[:lo_w]) if lo_w else left
+        lo = int(left[-1]) + 1 if left.size else 0
+    if right.size:
+        hi = i + int(right[0]) - 1
+    else:
+        right = np.flatnonzero(~flags[hi_w:]) if hi_w < n else right
+        hi = hi_w + int(right[0]) - 1 if right.size else n - 1
+    return lo, hi
 
 
 def dip(angles_rad: np.ndarray, intensity_v: np.ndarray, noise_v: float | None = None,

@@ -49,3 +49,17 @@ def test_hump_counting_and_noise_estimate_under_noise(seed):
     c = central(A, noisy_double)
     assert c.double_humped and abs(c.angle_rad) < 0.5 * DEG
     assert abs(central(A, noisy_single).angle_rad - 5 * DEG) < 0.3 * DEG
+
+
+def test_parabola_vertex_matches_a_direct_least_squares_fit():
+    """The closed-form normal equations give numpy's least-squares parabola."""
+    from irmap.features import _vertex
+
+    rng = np.random.default_rng(3)
+    a = np.linspace(-0.3, 0.3, 41)
+    v = 2.0 - 5.0 * (a - 0.04) ** 2 + rng.normal(0, 0.002, a.size)
+    c2, c1, c0 = np.polyfit(a - a[20], v, 2)
+    xv = -c1 / (2 * c2)
+    angle, level = _vertex(a, v, 0, a.size - 1, 20, maximum=True)
+    assert angle == pytest.approx(a[20] + xv, abs=1e-12)
+    assert level == pytest.approx(c0 + c1 * xv + c2 * xv ** 2, abs=1e-12)

@@ -18,6 +18,7 @@ import numpy as np
 from ..dataset import DatasetError, ScanSet
 from ..detection import Detection
 from ..references import ReferenceLibrary
+from .base import estimate_many
 from .best import TemplateFit
 from .calibration import Calibration, calibrate, to_detection
 from .paper_a import LeastSquares, MatchedFilter
@@ -71,7 +72,9 @@ class Classifier:
         self.check(scans)
         lib = self.library.on_grid(scans.scan_angle_rad)
         a = scans.scan_angle_rad
-        return [to_detection(self.method.estimate(lib, a, s), self.calibration) for s in scans.intensity_v]
+        batch = getattr(self.method, "estimate_many", None)
+        estimates = batch(lib, a, scans.intensity_v) if batch else estimate_many(self.method, lib, a, scans.intensity_v)
+        return [to_detection(e, self.calibration) for e in estimates]
 
     def check(self, scans: ScanSet) -> None:
         """Refuse scans this library cannot judge, with the reason."""

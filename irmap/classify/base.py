@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..features import _dip_between, cog, humps, peak
+from ..features import _dip_between, cog, humps_of_rows, peak
 
-__all__ = ["Estimate", "shift", "scan_centre", "summarize", "SensorSummary"]
+__all__ = ["Estimate", "shift", "scan_centre", "summarize", "summarize_many", "estimate_many", "SensorSummary"]
 
 
 @dataclass(frozen=True)
@@ -53,20 +53,33 @@ class SensorSummary:
 def summarize(angles_rad: np.ndarray, scan: np.ndarray, noise_v: float) -> list[SensorSummary]:
     """A :class:`SensorSummary` per sensor of ``scan (s, p)``; a sensor that saw nothing
     summarises as zeros at the window's middle."""
+    return summarize_many(angles_rad, scan[None], noise_v)[0]
+
+
+def summarize_many(angles_rad: np.ndarray, scans: np.ndarray, noise_v: float) -> list[list[SensorSummary]]:
+    """:func:`summarize` for every scan of ``scans (n, s, p)``, with one hump search for all."""
+    n, s, p = scans.shape
+    found = humps_of_rows(scans.reshape(n * s, p), noise_v)
+    mid = float(0.5 * (angles_rad[0] + angles_rad[-1]))
     out = []
-    for v in scan:
-        if v.max() <= 0:
-            mid = float(0.5 * (angles_rad[0] + angles_rad[-1]))
-            out.append(SensorSummary(np.zeros(0, dtype=int), mid, 0.0, mid, 0.0))
-            continue
-        pk = humps(v, noise_v)
-        pa, pv = peak(angles_rad, v)
-        if pk.size >= 2:
-            ca, cv = _dip_between(angles_rad, v, pk, 0.15)
-        else:
-            ca, cv = pa, pv
-        out.append(SensorSummary(pk, ca, cv, pa, pv))
+    for i in range(n):
+        row = []
+        for k in range(s):
+            v, pk = scans[i, k], found[i * s + k]
+            if v.max() <= 0:
+                row.append(SensorSummary(np.zeros(0, dtype=int), mid, 0.0, mid, 0.0))
+                continue
+            pa, pv = peak(angles_rad, v)
+            ca, cv = _dip_between(angles_rad, v, pk, 0.15) if pk.size >= 2 else (pa, pv)
+            row.append(SensorSummary(pk, ca, cv, pa, pv))
+        out.append(row)
     return out
+
+
+def estimate_many(method, lib, angles_rad: np.ndarray, scans: np.ndarray) -> list["Estimate"]:
+    """Every scan's estimate, the per-scan summaries computed in one pass."""
+    summaries = summarize_many(angles_rad, scans, lib.noise_v)
+    return [method.estimate(lib, angles_rad, s, summary=m) for s, m in zip(scans, summaries)]
 
 
 def scan_centre(angles_rad: np.ndarray, scan: np.ndarray, noise_v: float, variant: str = "maxdip",

@@ -36,8 +36,8 @@ class TemplateFit:
         self.search_rad = search_rad          # shifts tried either side of the scan's centre
         self.neighbours = neighbours          # reference pairs tried either side of the intensity bracket
 
-    def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray) -> Estimate:
-        _, level, _ = scan_centre(angles, scan, lib.noise_v)
+    def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray, summary=None) -> Estimate:
+        _, level, _ = scan_centre(angles, scan, lib.noise_v, summary=summary)
         saturated = level >= lib.saturation_v - lib.saturation_tol_v
         step = float(np.median(np.diff(angles)))
         n_shift = max(2, int(math.ceil(self.search_rad / step)))

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..detection import TARGET_TYPES
 from ..references import ReferenceLibrary
-from .base import Estimate, scan_centre, shift
+from .base import Estimate, scan_centre, shift, summarize_many
 
 __all__ = ["LeastSquares", "MatchedFilter"]
 
@@ -36,9 +36,19 @@ class LeastSquares:
             raise ValueError(f"variant must be maxdip or cog, got {variant!r}")
         self.variant = variant
         self.name = f"ls-{variant}"
+        self._cache: dict = {}
 
-    def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray) -> Estimate:
-        theta, level, _ = scan_centre(angles, scan, lib.noise_v, self.variant)
+    def _centred(self, lib: ReferenceLibrary, kind: str) -> np.ndarray:
+        """The type's reference scans each moved so that its centre lies at 0 (cached)."""
+        key = (id(lib), kind)
+        if key not in self._cache:
+            r = lib[kind]
+            centres = r.cog_rad if self.variant == "cog" else r.centre_rad
+            self._cache[key] = np.stack([shift(lib.angles_rad, sc, -c) for sc, c in zip(r.scans, centres)])
+        return self._cache[key]
+
+    def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray, summary=None) -> Estimate:
+        theta, level, _ = scan_centre(angles, scan, lib.noise_v, self.variant, summary)
         saturated = level >= lib.saturation_v - lib.saturation_tol_v
         curve = "cog" if self.variant == "cog" else "central"
         errors, ranges, azimuths = np.full(4, np.inf), np.full(4, np.nan), np.full(4, np.nan)
@@ -49,7 +59,9 @@ class LeastSquares:
                 cands = np.nonzero(r.saturated)[0]
                 if cands.size == 0:
                     continue
-                errs = [np.sum((scan - shift(angles, r.scans[j], theta - centres[j])) ** 2) for j in cands]
+                # all saturated references at once, each centred on 0, against the centred scan
+                centred = shift(angles, scan, -theta)
+                errs = np.sum((centred[None] - self._centred(lib, kind)[cands]) ** 2, axis=(1, 2))
                 best = int(np.argmin(errs))
                 errors[k], ranges[k] = errs[best], r.range_m[cands[best]]
                 azimuths[k] = theta - centres[cands[best]]
@@ -84,36 +96,60 @@ class MatchedFilter:
         conj, energy = self._spectra[key]
         return conj[idx], energy[idx]
 
-    def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray) -> Estimate:
-        theta, level, _ = scan_centre(angles, scan, lib.noise_v)
-        saturated = level >= lib.saturation_v - lib.saturation_tol_v
+    def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray, summary=None) -> Estimate:
+        return self.estimate_many(lib, angles, scan[None], None if summary is None else [summary])[0]
+
+    def estimate_many(self, lib: ReferenceLibrary, angles: np.ndarray, scans: np.ndarray,
+                      summaries=None) -> list[Estimate]:
+        """All scans at once: one FFT of every scan, one inverse FFT per type for the
+        unsaturated ones; saturated scans go through every saturated reference."""
+        summaries = summaries or summarize_many(angles, scans, lib.noise_v)
         step = float(np.median(np.diff(angles)))
-        p = scan.shape[-1]
+        n_scans, _, p = scans.shape
         n = 1 << int(np.ceil(np.log2(2 * p)))
-        spec = np.fft.rfft(scan, n)
-        peaks, lags, ranges = np.full(4, -np.inf), np.zeros(4), np.full(4, np.nan)
+        spec = np.fft.rfft(scans, n, axis=-1)                                  # (N, s, f)
+        centres = [scan_centre(angles, s, lib.noise_v, summary=m) for s, m in zip(scans, summaries)]
+        levels = np.array([c[1] for c in centres])
+        saturated = levels >= lib.saturation_v - lib.saturation_tol_v
+        peaks = np.full((n_scans, 4), -np.inf)
+        lags = np.zeros((n_scans, 4))
+        ranges = np.full((n_scans, 4), np.nan)
+        live = np.nonzero(~saturated)[0]
         for k, kind in enumerate(TARGET_TYPES):
             r = lib[kind]
-            cands = np.nonzero(r.saturated)[0] if saturated else np.array([lib.nearest(kind, level)])
-            if cands.size == 0:
-                continue
-            conj, energy = self._spectra_of(lib, kind, cands, n)         # (m, s, f), (m,)
-            corr = np.fft.irfft(np.einsum("sf,msf->mf", spec, conj), n)   # (m, n)
-            corr = np.concatenate([corr[:, -(p - 1):], corr[:, :p]], axis=1) / np.maximum(energy, 1e-12)[:, None]
-            m, i = np.unravel_index(int(np.argmax(corr)), corr.shape)
-            peaks[k], lags[k] = corr[m, i], i - (p - 1) + _vertex(corr[m], i)
-            ranges[k] = r.range_m[cands[m]] if saturated else np.nan
-        k = int(np.argmax(peaks))
-        kind = TARGET_TYPES[k]
-        azimuth = lags[k] * step
-        if not saturated:
-            if scan.shape[0] == 1:          # the paper: the intensity at the azimuth estimate
-                at = float(np.interp(azimuth, angles, scan[0]))
-            else:                           # a pair reads its centre off both sensors
-                at = level
-            ranges[k] = lib.range_from_central(kind, at)
-        scores = peaks / max(float(peaks[k]), 1e-12)
-        return Estimate(kind, float(ranges[k]), float(azimuth), scores, saturated)
+            if live.size:
+                near = np.array([lib.nearest(kind, levels[i]) for i in live])
+                conj, energy = self._spectra_of(lib, kind, near, n)             # (m, s, f), (m,)
+                corr = np.fft.irfft(np.einsum("msf,msf->mf", spec[live], conj), n)
+                corr = np.concatenate([corr[:, -(p - 1):], corr[:, :p]], axis=1) / np.maximum(energy, 1e-12)[:, None]
+                best = np.argmax(corr, axis=1)
+                peaks[live, k] = corr[np.arange(live.size), best]
+                lags[live, k] = [b - (p - 1) + _vertex(c, b) for c, b in zip(corr, best)]
+            for i in np.nonzero(saturated)[0]:
+                cands = np.nonzero(r.saturated)[0]
+                if cands.size == 0:
+                    continue
+                conj, energy = self._spectra_of(lib, kind, cands, n)
+                corr = np.fft.irfft(np.einsum("sf,msf->mf", spec[i], conj), n)
+                corr = np.concatenate([corr[:, -(p - 1):], corr[:, :p]], axis=1) / np.maximum(energy, 1e-12)[:, None]
+                m, j = np.unravel_index(int(np.argmax(corr)), corr.shape)
+                peaks[i, k], lags[i, k] = corr[m, j], j - (p - 1) + _vertex(corr[m], j)
+                ranges[i, k] = r.range_m[cands[m]]
+        out = []
+        for i in range(n_scans):
+            k = int(np.argmax(peaks[i]))
+            kind = TARGET_TYPES[k]
+            azimuth = lags[i, k] * step
+            range_m = ranges[i, k]
+            if not saturated[i]:
+                if scans.shape[1] == 1:     # the paper: the intensity at the azimuth estimate
+                    at = float(np.interp(azimuth, angles, scans[i, 0]))
+                else:                       # a pair reads its centre off both sensors
+                    at = levels[i]
+                range_m = lib.range_from_central(kind, at)
+            out.append(Estimate(kind, float(range_m), float(azimuth), peaks[i] / max(float(peaks[i, k]), 1e-12),
+                                bool(saturated[i])))
+        return out
 
 
 def _vertex(y: np.ndarray, i: int) -> float:

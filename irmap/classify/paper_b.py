@@ -104,8 +104,9 @@ class Rules:
         ratio = cross[1] / (0.5 * (left.peak_v + right.peak_v))
         return ("edge" if ratio > thresholds.edge_min_ratio else "cylinder"), azimuth
 
-    def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray) -> Estimate:
-        summary = summarize(angles, scan, lib.noise_v)
+    def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray,
+                 summary: list[SensorSummary] | None = None) -> Estimate:
+        summary = summary or summarize(angles, scan, lib.noise_v)
         kind, azimuth = self.decide(angles, scan, lib.noise_v, self.thresholds_for(lib), summary)
         if kind == UNDECIDED:
             return Estimate(kind, math.nan, azimuth)
