@@ -1,0 +1,339 @@
+"""Feature mapping with EKF landmarks (filterpy 2.0's ExtendedKalmanFilter).
+
+The mapper takes a stream of (odometry increment or pose, detections) from any source and
+keeps a map of landmarks with covariances:
+
+- ``mode="slam"`` (the default): the robot's pose and every landmark in one filter; odometry
+  increments move the pose, detections correct pose and map together;
+- ``mode="known"``: poses come from an external localisation; each landmark has its own
+  small filter.
+
+Landmarks are walls (rho, phi), points (corners, edges, or the generic ``"point"`` of
+non-IR sources) and cylinders (centre, of a known radius); models in
+:mod:`irmap.measurement`. A detection is associated with the landmark of a compatible type
+(the same, or one of the known confusions) nearest in Mahalanobis distance inside the
+chi-square gate; one outside every landmark's wider "new" gate starts a landmark, and one
+in between is left unused rather than risk a duplicate. A landmark is confirmed after
+``confirm_after`` sightings. Every update keeps its normalised innovation squared (NIS).
+
+filterpy facts this module relies on (``shared/notes``): its ``predict`` is linear, so the
+motion model is applied here and the filter's x and P set; the state grows by resizing x, P
+and the private identity ``_I``; z and h(x) are column vectors; the azimuth residual is
+wrapped by the ``residual`` hook, and angles in the state are wrapped after each update.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from scipy.stats import chi2
+
+from . import measurement as mm
+from .angles import wrap
+
+__all__ = ["Observation", "LandmarkEstimate", "Mapper", "LANDMARK_TYPES", "compose", "compose_jacobians"]
+
+LANDMARK_TYPES = ("plane", "corner", "edge", "cylinder", "point")
+# which landmark types a detection of a type may be associated with (the known confusions)
+_COMPATIBLE = {"plane": ("plane",), "corner": ("corner",), "edge": ("edge", "cylinder"),
+               "cylinder": ("cylinder", "edge"), "point": ("point",)}
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One detection, in the turntable's frame.
+
+    type : one of ``LANDMARK_TYPES``; range_m, azimuth_rad : from the table's axis, the
+    azimuth counter-clockwise from the robot's heading; covariance : (2, 2) of (range_m,
+    azimuth_rad)
+    """
+
+    type: str
+    range_m: float
+    azimuth_rad: float
+    covariance: np.ndarray
+
+
+@dataclass
+class LandmarkEstimate:
+    """A landmark of the map. mean : (2,) (rho, phi) for a wall, (x, y) otherwise, world
+    frame; covariance : (2, 2); extent_m : a wall's observed span along its line (min, max)."""
+
+    id: int
+    type: str
+    mean: np.ndarray
+    covariance: np.ndarray
+    sightings: int
+    confirmed: bool
+    extent_m: tuple[float, float] | None = None
+
+
+@dataclass
+class _Landmark:
+    id: int
+    type: str
+    slot: int                      # SLAM: index of the first state row; known mode: -1
+    sightings: int = 1
+    ekf: ExtendedKalmanFilter | None = None
+    extent: list = field(default_factory=list)
+
+
+def compose(pose, u) -> np.ndarray:
+    """pose (+) u: a move u = (dx, dy, dtheta) in the robot's frame."""
+    x, y, th = pose
+    c, s = math.cos(th), math.sin(th)
+    return np.array([x + u[0] * c - u[1] * s, y + u[0] * s + u[1] * c, wrap(th + u[2])])
+
+
+def compose_jacobians(pose, u) -> tuple[np.ndarray, np.ndarray]:
+    """d compose / d pose (3, 3) and d compose / d u (3, 3)."""
+    th = pose[2]
+    c, s = math.cos(th), math.sin(th)
+    fx = np.array([[1.0, 0.0, -u[0] * s - u[1] * c], [0.0, 1.0, u[0] * c - u[1] * s], [0.0, 0.0, 1.0]])
+    fu = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return fx, fu
+
+
+def _residual(a, b):
+    d = a - b
+    d[1, 0] = wrap(d[1, 0])
+    return d
+
+
+class Mapper:
+    """EKF feature mapper.
+
+    Parameters
+    ----------
+    mode : "slam" or "known"
+    pose : (3,) initial pose (x_m, y_m, theta_rad); pose_covariance : (3, 3)
+    offset_m : the turntable's axis in the robot frame (forward, left)
+    cylinder_radius_m : radius of cylinder landmarks
+    gate_probability : chi-square probability of the association gate (2 dof)
+    new_probability : a detection starts a landmark only outside this wider gate
+    confirm_after : sightings that confirm a landmark
+    """
+
+    def __init__(self, mode: str = "slam", pose=(0.0, 0.0, 0.0), pose_covariance=None,
+                 offset_m=(0.0, 0.0), cylinder_radius_m: float = 0.048, gate_probability: float = 0.99,
+                 new_probability: float = 0.9999, confirm_after: int = 3):
+        if mode not in ("slam", "known"):
+            raise ValueError(f"mode must be slam or known, got {mode!r}")
+        self.mode = mode
+        self.offset_m = tuple(float(v) for v in offset_m)
+        self.radius_m = float(cylinder_radius_m)
+        self.gate = float(chi2.ppf(gate_probability, 2))
+        self.new_gate = float(chi2.ppf(new_probability, 2))
+        self.confirm_after = int(confirm_after)
+        self.landmarks: list[_Landmark] = []
+        self.nis: list[float] = []
+        self.unused = 0
+        p0 = np.zeros((3, 3)) if pose_covariance is None else np.asarray(pose_covariance, dtype=float)
+        self._pose = np.asarray(pose, dtype=float).copy()
+        self._pose_cov = p0.copy()
+        if mode == "slam":
+            self.ekf = ExtendedKalmanFilter(dim_x=3, dim_z=2)
+            self.ekf.x = self._pose.reshape(3, 1).copy()
+            self.ekf.P = p0.copy()
+
+    # -- the pose -----------------------------------------------------------------------------
+    @property
+    def pose(self) -> np.ndarray:
+        return self.ekf.x[:3, 0].copy() if self.mode == "slam" else self._pose.copy()
+
+    @property
+    def pose_covariance(self) -> np.ndarray:
+        return self.ekf.P[:3, :3].copy() if self.mode == "slam" else self._pose_cov.copy()
+
+    def move(self, u, u_covariance) -> None:
+        """SLAM: an odometry increment u = (dx, dy, dtheta) in the robot frame with its (3, 3)
+        covariance; the landmarks stay, their correlations with the pose are carried."""
+        if self.mode != "slam":
+            raise ValueError("move() is for SLAM mode; in known mode give poses with set_pose()")
+        f = self.ekf
+        pose = f.x[:3, 0]
+        fx, fu = compose_jacobians(pose, u)
+        f.x[:3, 0] = compose(pose, u)
+        n = f.x.shape[0]
+        big_f = np.eye(n)
+        big_f[:3, :3] = fx
+        q = np.zeros((n, n))
+        q[:3, :3] = fu @ np.asarray(u_covariance, dtype=float) @ fu.T
+        f.P = big_f @ f.P @ big_f.T + q
+
+    def set_pose(self, pose, covariance=None) -> None:
+        """Known mode: the pose from an external localisation."""
+        if self.mode != "known":
+            raise ValueError("set_pose() is for known-poses mode")
+        self._pose = np.asarray(pose, dtype=float).copy()
+        self._pose_cov = np.zeros((3, 3)) if covariance is None else np.asarray(covariance, dtype=float)
+
+    # -- measurement models per landmark type ------------------------------------------------
+    def _h(self, kind, pose, lm):
+        if kind == "plane":
+            return mm.wall_h(pose, lm, self.offset_m)
+        if kind == "cylinder":
+            return mm.cylinder_h(pose, lm, self.radius_m, self.offset_m)
+        return mm.point_h(pose, lm, self.offset_m)
+
+    def _jac(self, kind, pose, lm):
+        if kind == "plane":
+            return mm.wall_jacobians(pose, lm, self.offset_m)
+        if kind == "cylinder":
+            return mm.cylinder_jacobians(pose, lm, self.radius_m, self.offset_m)
+        return mm.point_jacobians(pose, lm, self.offset_m)
+
+    def _inverse(self, kind, pose, z):
+        if kind == "plane":
+            return mm.wall_inverse(pose, z, self.offset_m)
+        if kind == "cylinder":
+            return mm.cylinder_inverse(pose, z, self.radius_m, self.offset_m)
+        return mm.point_inverse(pose, z, self.offset_m)
+
+    # -- updates ------------------------------------------------------------------------------
+    def update(self, observations: list[Observation]) -> list[int | None]:
+        """Fuse one scan's detections; returns the landmark id each was given (None: unused)."""
+        out = []
+        for obs in observations:
+            if obs.type not in LANDMARK_TYPES:
+                raise ValueError(f"unknown landmark type {obs.type!r}")
+            if not (math.isfinite(obs.range_m) and math.isfinite(obs.azimuth_rad)):
+                out.append(None)
+                self.unused += 1
+                continue
+            out.append(self._one(obs))
+        return out
+
+    def _mean_cov(self, lm: _Landmark) -> tuple[np.ndarray, np.ndarray]:
+        if self.mode == "slam":
+            s = lm.slot
+            return self.ekf.x[s:s + 2, 0].copy(), self.ekf.P[s:s + 2, s:s + 2].copy()
+        return lm.ekf.x[:, 0].copy(), lm.ekf.P.copy()
+
+    def _innovation(self, lm: _Landmark, z: np.ndarray, r: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        pose = self.pose
+        mean, _ = self._mean_cov(lm)
+        hx, hl = self._jac(lm.type, pose, mean)
+        nu = z - self._h(lm.type, pose, mean)
+        nu[1] = wrap(nu[1])
+        if self.mode == "slam":
+            s_ = lm.slot
+            idx = np.r_[0:3, s_:s_ + 2]
+            h = np.hstack([hx, hl])
+            s = h @ self.ekf.P[np.ix_(idx, idx)] @ h.T + r
+        else:
+            s = hl @ lm.ekf.P @ hl.T + hx @ self._pose_cov @ hx.T + r
+        return float(nu @ np.linalg.solve(s, nu)), nu, s
+
+    def _one(self, obs: Observation) -> int | None:
+        z = np.array([obs.range_m, obs.azimuth_rad])
+        r = np.asarray(obs.covariance, dtype=float)
+        best, best_d2 = None, math.inf
+        for lm in self.landmarks:
+            if lm.type in _COMPATIBLE[obs.type]:
+                d2, _, _ = self._innovation(lm, z, r)
+                if d2 < best_d2:
+                    best, best_d2 = lm, d2
+        if best is not None and best_d2 <= self.gate:
+            self._correct(best, z, r)
+            self.nis.append(best_d2)
+            best.sightings += 1
+            return best.id
+        if best is not None and best_d2 <= self.new_gate:
+            self.unused += 1           # too close to a landmark to be new, too far to be it
+            return None
+        return self._add(obs.type, z, r)
+
+    def _correct(self, lm: _Landmark, z: np.ndarray, r: np.ndarray) -> None:
+        kind = lm.type
+        if self.mode == "slam":
+            f = self.ekf
+            n = f.x.shape[0]
+            s = lm.slot
+
+            def jac(x):
+                hx, hl = self._jac(kind, x[:3, 0], x[s:s + 2, 0])
+                h = np.zeros((2, n))
+                h[:, :3], h[:, s:s + 2] = hx, hl
+                return h
+
+            def hfun(x):
+                return self._h(kind, x[:3, 0], x[s:s + 2, 0]).reshape(2, 1)
+
+            f.update(z.reshape(2, 1), jac, hfun, R=r, residual=_residual)
+            f.x[2, 0] = wrap(f.x[2, 0])
+            if kind == "plane":
+                f.x[s + 1, 0] = wrap(f.x[s + 1, 0])
+        else:
+            pose, pcov = self._pose, self._pose_cov
+            f = lm.ekf
+
+            def jac(x):
+                return self._jac(kind, pose, x[:, 0])[1]
+
+            def hfun(x):
+                return self._h(kind, pose, x[:, 0]).reshape(2, 1)
+
+            hx = self._jac(kind, pose, f.x[:, 0])[0]
+            f.update(z.reshape(2, 1), jac, hfun, R=r + hx @ pcov @ hx.T, residual=_residual)
+            if kind == "plane":
+                f.x[1, 0] = wrap(f.x[1, 0])
+        if kind == "plane":
+            lm.extent.append(self._along(lm, z))
+
+    def _along(self, lm: _Landmark, z) -> float:
+        """Where along a wall's line a detection's foot point lies."""
+        pose = self.pose
+        s, _ = mm.sensor_position(pose, self.offset_m)
+        a = pose[2] + z[1]
+        foot = s + z[0] * np.array([math.cos(a), math.sin(a)])
+        mean, _ = self._mean_cov(lm)
+        return float(-foot[0] * math.sin(mean[1]) + foot[1] * math.cos(mean[1]))
+
+    def _add(self, kind: str, z: np.ndarray, r: np.ndarray) -> int:
+        pose = self.pose
+        mean, gx, gz = self._inverse(kind, pose, z)
+        lm_id = len(self.landmarks)
+        if self.mode == "slam":
+            f = self.ekf
+            n = f.x.shape[0]
+            p = f.P
+            pxx = p[:3, :3]
+            cov = gx @ pxx @ gx.T + gz @ r @ gz.T
+            cross = gx @ p[:3, :]                          # (2, n): with pose and every landmark
+            big = np.zeros((n + 2, n + 2))
+            big[:n, :n] = p
+            big[n:, :n] = cross
+            big[:n, n:] = cross.T
+            big[n:, n:] = cov
+            f.x = np.vstack([f.x, mean.reshape(2, 1)])
+            f.P = big
+            f._I = np.eye(n + 2)
+            f.F = np.eye(n + 2)
+            f.Q = np.zeros((n + 2, n + 2))
+            f.dim_x = n + 2
+            lm = _Landmark(lm_id, kind, n)
+        else:
+            f = ExtendedKalmanFilter(dim_x=2, dim_z=2)
+            f.x = mean.reshape(2, 1)
+            f.P = gx @ self._pose_cov @ gx.T + gz @ r @ gz.T
+            lm = _Landmark(lm_id, kind, -1, ekf=f)
+        self.landmarks.append(lm)
+        if kind == "plane":
+            lm.extent.append(self._along(lm, z))
+        return lm_id
+
+    # -- the map ------------------------------------------------------------------------------
+    def estimates(self, confirmed_only: bool = True) -> list[LandmarkEstimate]:
+        out = []
+        for lm in self.landmarks:
+            ok = lm.sightings >= self.confirm_after
+            if confirmed_only and not ok:
+                continue
+            mean, cov = self._mean_cov(lm)
+            extent = (min(lm.extent), max(lm.extent)) if lm.extent else None
+            out.append(LandmarkEstimate(lm.id, lm.type, mean, cov, lm.sightings, ok, extent))
+        return out

@@ -1,0 +1,144 @@
+"""The EKF mapper on synthetic detections: known truth in, map out, in both modes."""
+
+import math
+
+import numpy as np
+import pytest
+
+from irmap import measurement as mm
+from irmap.angles import wrap
+from irmap.mapper import Mapper, Observation, compose, compose_jacobians
+
+OFFSET = (0.05, 0.0)
+R = np.diag([0.003 ** 2, math.radians(0.5) ** 2])
+U_COV = np.diag([0.004 ** 2, 0.004 ** 2, math.radians(0.5) ** 2])
+
+WALLS = [(2.0, 0.0), (1.5, math.pi / 2), (2.0, math.pi), (1.5, -math.pi / 2)]   # a 4 m x 3 m room
+POINTS = [("corner", (2.0, 1.5)), ("corner", (-2.0, -1.5)), ("edge", (0.8, 0.6)), ("edge", (-0.6, 0.7)),
+          ("cylinder", (0.9, -0.7)), ("cylinder", (-1.0, -0.2))]
+
+
+def observe(pose, rng, reach=1.3):
+    """Noisy detections of every landmark within reach, from the exact models."""
+    out = []
+    for rho, phi in WALLS:
+        z = mm.wall_h(pose, (rho, phi), OFFSET)
+        if z[0] < reach:
+            out.append(("plane", (rho, phi), z))
+    for kind, p in POINTS:
+        z = mm.cylinder_h(pose, p, 0.048, OFFSET) if kind == "cylinder" else mm.point_h(pose, p, OFFSET)
+        if z[0] < reach:
+            out.append((kind, p, z))
+    obs = []
+    for kind, truth, z in out:
+        noisy = z + rng.multivariate_normal([0, 0], R)
+        obs.append((Observation(kind, noisy[0], wrap(noisy[1]), R), kind, truth))
+    return obs
+
+
+def trajectory(n=60):
+    """A loop around the room's middle: (pose, increment) pairs."""
+    poses = [np.array([1.0 * math.cos(t), 0.7 * math.sin(t), wrap(t + math.pi / 2)])
+             for t in np.linspace(0, 2 * math.pi, n)]
+    incs = []
+    for a, b in zip(poses[:-1], poses[1:]):
+        c, s = math.cos(a[2]), math.sin(a[2])
+        d = b[:2] - a[:2]
+        incs.append(np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], wrap(b[2] - a[2])]))
+    return poses, incs
+
+
+def run(mode, seed):
+    rng = np.random.default_rng(seed)
+    poses, incs = trajectory()
+    m = Mapper(mode, pose=poses[0], pose_covariance=np.diag([1e-8, 1e-8, 1e-8]), offset_m=OFFSET)
+    truth_of = {}
+    seen = {}
+    single_err = []
+    est_pose = poses[0].copy()
+    for k, pose in enumerate(poses):
+        if k:
+            noisy_u = incs[k - 1] + rng.multivariate_normal([0, 0, 0], U_COV)
+            if mode == "slam":
+                m.move(noisy_u, U_COV)
+            else:
+                m.set_pose(pose)
+        obs = observe(pose, rng)
+        ids = m.update([o for o, _, _ in obs])
+        for (o, kind, truth), i in zip(obs, ids):
+            seen[(kind, tuple(truth))] = seen.get((kind, tuple(truth)), 0) + 1
+            if i is not None:
+                truth_of.setdefault(i, set()).add((kind, tuple(truth)))
+            if kind != "plane":
+                p, _, _ = (mm.cylinder_inverse(pose, (o.range_m, o.azimuth_rad), 0.048, OFFSET) if kind == "cylinder"
+                           else mm.point_inverse(pose, (o.range_m, o.azimuth_rad), OFFSET))
+                single_err.append(np.hypot(*(p - np.asarray(truth))))
+    m.expected = {t for t, n in seen.items() if n >= m.confirm_after}
+    return m, truth_of, single_err, poses[-1]
+
+
+@pytest.mark.parametrize("mode", ["known", "slam"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_map_recovers_every_landmark_once_and_beats_single_detections(mode, seed):
+    m, truth_of, single_err, final_pose = run(mode, seed)
+    est = m.estimates()
+    assert all(len(t) == 1 for t in truth_of.values()), "a landmark was fed by two truths"
+    truths = [next(iter(truth_of[e.id])) for e in est]
+    assert len(truths) == len(set(truths)), "duplicate landmarks"
+    assert set(truths) == m.expected and len(m.expected) >= 8       # every landmark seen 3 times, no phantom
+    point_err = []
+    for e, (kind, truth) in zip(est, truths):
+        assert e.type == kind
+        if kind == "plane":
+            assert abs(e.mean[0] - truth[0]) < 0.005 and abs(wrap(e.mean[1] - truth[1])) < math.radians(0.5)
+        else:
+            point_err.append(np.hypot(*(e.mean - np.asarray(truth))))
+    # fusion beats single detections; in SLAM the pose's drift is common to the whole map
+    ratio = np.sqrt(np.mean(np.square(point_err))) / np.sqrt(np.mean(np.square(single_err)))
+    assert ratio < (0.5 if mode == "known" else 0.8)
+    assert np.median(m.nis) < 2.5                     # chi-square(2) median is 1.39
+    if mode == "slam":
+        assert np.hypot(*(m.pose[:2] - final_pose[:2])) < 0.02
+
+
+def test_landmark_nees_is_consistent_over_monte_carlo_runs():
+    nees = []
+    for seed in range(12):
+        m, truth_of, _, _ = run("known", 100 + seed)
+        for e in m.estimates():
+            kind, truth = next(iter(truth_of[e.id]))
+            d = e.mean - np.asarray(truth)
+            if kind == "plane":
+                d[1] = wrap(d[1])
+            nees.append(float(d @ np.linalg.solve(e.covariance, d)))
+    n = len(nees)
+    # the mean of n chi-square(2) values lies in 2 +- 2*sqrt(4/n) at about 95 %
+    assert abs(np.mean(nees) - 2.0) < 2 * math.sqrt(4.0 / n)
+
+
+def test_motion_jacobians_against_finite_differences():
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        pose = rng.uniform([-2, -2, -math.pi], [2, 2, math.pi])
+        u = rng.uniform([-0.2, -0.1, -0.5], [0.2, 0.1, 0.5])
+        fx, fu = compose_jacobians(pose, u)
+        for jac, f, x0 in ((fx, lambda q: compose(q, u), pose), (fu, lambda q: compose(pose, q), u)):
+            num = np.zeros((3, 3))
+            for i in range(3):
+                d = np.zeros(3)
+                d[i] = 1e-6
+                a, b = f(x0 + d), f(x0 - d)
+                diff = a - b
+                diff[2] = wrap(diff[2])
+                num[:, i] = diff / 2e-6
+            np.testing.assert_allclose(jac, num, atol=1e-6)
+
+
+def test_azimuth_near_pi_associates_with_the_same_landmark():
+    m = Mapper("known", offset_m=(0.0, 0.0), confirm_after=1)
+    m.set_pose((0.0, 0.0, 0.0))
+    cov = np.diag([1e-4, 1e-4])
+    first = m.update([Observation("corner", 1.0, math.pi - 0.002, cov)])
+    second = m.update([Observation("corner", 1.0, -math.pi + 0.004, cov)])
+    assert first == second == [0] and len(m.estimates()) == 1
+    assert abs(wrap(math.atan2(m.estimates()[0].mean[1], m.estimates()[0].mean[0]) - math.pi)) < 0.003
