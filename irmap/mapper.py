@@ -128,6 +128,7 @@ class Mapper:
         self.gate = float(chi2.ppf(gate_probability, 2))
         self.new_gate = float(chi2.ppf(new_probability, 2))
         self.confirm_after = int(confirm_after)
+        self._models = {kind: self._model(kind) for kind in LANDMARK_TYPES}
         self.landmarks: list[_Landmark] = []
         self.nis: list[float] = []
         self.unused = 0
@@ -172,26 +173,26 @@ class Mapper:
         self._pose_cov = np.zeros((3, 3)) if covariance is None else np.asarray(covariance, dtype=float)
 
     # -- measurement models per landmark type ------------------------------------------------
-    def _h(self, kind, pose, lm):
+    def _model(self, kind: str):
+        """(h, jacobians, inverse) of a landmark type, each taking (pose, landmark or z)."""
+        o, rad = self.offset_m, self.radius_m
         if kind == "plane":
-            return mm.wall_h(pose, lm, self.offset_m)
+            return (lambda p, l: mm.wall_h(p, l, o), lambda p, l: mm.wall_jacobians(p, l, o),
+                    lambda p, z: mm.wall_inverse(p, z, o))
         if kind == "cylinder":
-            return mm.cylinder_h(pose, lm, self.radius_m, self.offset_m)
-        return mm.point_h(pose, lm, self.offset_m)
+            return (lambda p, c: mm.cylinder_h(p, c, rad, o), lambda p, c: mm.cylinder_jacobians(p, c, rad, o),
+                    lambda p, z: mm.cylinder_inverse(p, z, rad, o))
+        return (lambda p, q: mm.point_h(p, q, o), lambda p, q: mm.point_jacobians(p, q, o),
+                lambda p, z: mm.point_inverse(p, z, o))
+
+    def _h(self, kind, pose, lm):
+        return self._models[kind][0](pose, lm)
 
     def _jac(self, kind, pose, lm):
-        if kind == "plane":
-            return mm.wall_jacobians(pose, lm, self.offset_m)
-        if kind == "cylinder":
-            return mm.cylinder_jacobians(pose, lm, self.radius_m, self.offset_m)
-        return mm.point_jacobians(pose, lm, self.offset_m)
+        return self._models[kind][1](pose, lm)
 
     def _inverse(self, kind, pose, z):
-        if kind == "plane":
-            return mm.wall_inverse(pose, z, self.offset_m)
-        if kind == "cylinder":
-            return mm.cylinder_inverse(pose, z, self.radius_m, self.offset_m)
-        return mm.point_inverse(pose, z, self.offset_m)
+        return self._models[kind][2](pose, z)
 
     # -- updates ------------------------------------------------------------------------------
     def update(self, observations: list[Observation]) -> list[int | None]:
