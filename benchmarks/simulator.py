@@ -34,7 +34,7 @@ def best_of(fn, repeat):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=7)
     args = ap.parse_args()
     sensor, targets = load_sensor_config(), load_targets()
     rigs = {"paper A, 1 sensor": (1, np.radians(np.linspace(-120, 120, 1601))),

@@ -1,4 +1,4 @@
-"""Angles: wrapping, differences and means, in one place.
+"""Angles: wrapping and differences, in one place.
 
 >>> round(wrap(3 * 3.141592653589793), 6)
 -3.141593
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["wrap", "difference", "circular_mean"]
+__all__ = ["wrap", "difference"]
 
 
 def wrap(angle_rad):
@@ -23,9 +23,3 @@ def difference(a_rad, b_rad):
     """a - b, wrapped: the shortest signed turn from b to a."""
     return wrap(np.asarray(a_rad, dtype=float) - np.asarray(b_rad, dtype=float))
 
-
-def circular_mean(angles_rad, weights=None) -> float:
-    """Mean direction of angles (optionally weighted)."""
-    a = np.asarray(angles_rad, dtype=float)
-    w = np.ones_like(a) if weights is None else np.asarray(weights, dtype=float)
-    return float(np.arctan2(np.sum(w * np.sin(a)), np.sum(w * np.cos(a))))

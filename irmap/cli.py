@@ -57,9 +57,12 @@ def _seed_range(text: str) -> list[int]:
 
 
 def _fraction(text: str) -> float:
-    value = _positive(text) if text.strip() not in ("0", "0.0") else 0.0
-    if value >= 1:
-        raise argparse.ArgumentTypeError(f"expected a fraction below 1, got {text!r}")
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and 0 <= value < 1):
+        raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1), got {text!r}")
     return value
 
 
@@ -244,12 +247,19 @@ def _cmd_evaluate(args) -> int:
         raise ConfigErrorForCli("the rules method needs two sensors: use --protocol paper-b")
     if (args.refs is None) != (args.tests is None):
         raise ConfigErrorForCli("give both --refs and --tests, or neither")
+    if args.refs and (args.seeds or args.seed or args.reflectivity_spread):
+        raise ConfigErrorForCli("--seed, --seeds and --reflectivity-spread apply to simulated datasets, not to --refs/--tests")
+    if args.seeds and args.seed:
+        raise ConfigErrorForCli("give --seed or --seeds, not both")
     seeds = [None] if args.refs else (args.seeds or [args.seed])
     lab = None if args.refs else _lab(args)
     reports = {m: [] for m in methods}
     for seed in seeds:
         if args.refs:
             refs, tests = load(args.refs), load(args.tests)
+            if tests.n_sensors != n_sensors:
+                raise ConfigErrorForCli(f"{args.tests}: {tests.n_sensors}-sensor scans, but --protocol {args.protocol} "
+                                        f"is a {n_sensors}-sensor protocol")
         else:
             refs = lab.references(n_sensors, seed)
             make = lab.paper_a if args.protocol == "paper-a" else lab.paper_b
@@ -259,9 +269,9 @@ def _cmd_evaluate(args) -> int:
             reports[m].append(score(clf.classify(tests), tests))
     pooled = {m: (combine(r) if len(r) > 1 else r[0]) for m, r in reports.items()}
     if args.json:
-        out = {m: public(r) | {"protocol": args.protocol, "method": m, "seeds": seeds,
+        out = {m: public(r) | {"protocol": args.protocol, "method": m, "seeds": None if args.refs else seeds,
                                "reflectivity_spread": args.reflectivity_spread} for m, r in pooled.items()}
-        print(json.dumps(out if args.method == "all" else out[args.method], indent=2))
+        print(json.dumps(out if args.method == "all" else out[args.method], indent=2, allow_nan=False))
         return 0
     src = f"given datasets {args.tests}" if args.refs else "simulated, seed" + (
         f"s {seeds[0]}-{seeds[-1]} pooled" if len(seeds) > 1 else f" {seeds[0]}")

@@ -2,7 +2,8 @@
 
 On disk a dataset is two files side by side (``docs/formats.md`` is the specification):
 ``NAME.npz`` holds the arrays, ``NAME.json`` the metadata. Simulated protocols write it, a
-real capture (``irmap calibrate``) writes it, and classification reads it.
+real capture (the serial rig's calibration, still to come) will write it, and classification
+reads it.
 
 Arrays (SI units, rows are scans):
 
@@ -50,6 +51,7 @@ class ScanSet:
     intensity_std_v: np.ndarray | None = None
     truth_reflectivity: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
+    source: str = ""               # the file it was read from, for messages (not stored)
 
     def __post_init__(self):
         _check(self, "ScanSet")
@@ -72,7 +74,7 @@ class ScanSet:
         return ScanSet(self.scan_angle_rad, self.intensity_v[idx], self.truth_type[idx],
                        self.truth_range_m[idx], self.truth_azimuth_rad[idx], self.sensor_names,
                        self.separation_m, pick(self.intensity_std_v), pick(self.truth_reflectivity),
-                       dict(self.meta))
+                       dict(self.meta), self.source)
 
 
 def _check(ds: ScanSet, where: str) -> None:
@@ -175,8 +177,11 @@ def load(path: str | Path) -> ScanSet:
         raise DatasetError(f"{sidecar}: not a readable JSON sidecar: {exc}") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
         raise DatasetError(f"{sidecar}: not an {FORMAT_NAME} sidecar (format key is {header.get('format') if isinstance(header, dict) else None!r})")
-    if header.get("version") != FORMAT_VERSION:
-        raise DatasetError(f"{sidecar}: format version {header.get('version')!r} is not supported (this irmap reads {FORMAT_VERSION})")
+    version = header.get("version")
+    if type(version) is not int or version != FORMAT_VERSION:
+        raise DatasetError(f"{sidecar}: format version {version!r} is not supported (this irmap reads {FORMAT_VERSION})")
+    if not isinstance(header.get("meta", {}), dict):
+        raise DatasetError(f"{sidecar}: meta must be a JSON object")
     try:
         with np.load(npz, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
@@ -203,6 +208,7 @@ def load(path: str | Path) -> ScanSet:
             intensity_std_v=arrays.get("intensity_std_v"),
             truth_reflectivity=arrays.get("truth_reflectivity"),
             meta=header.get("meta", {}),
+            source=str(npz),
         )
         for k, v in fields.items():
             object.__setattr__(ds, k, v)

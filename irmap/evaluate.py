@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from .angles import difference
 from .dataset import ScanSet
 from .detection import TARGET_TYPES, UNDECIDED, Detection
 
@@ -50,7 +51,7 @@ def score(detections: list[Detection], truth: ScanSet) -> dict:
         if math.isfinite(d.range_m) and math.isfinite(r):
             r_err[i].append(abs(d.range_m - r) * 100)
         if math.isfinite(d.azimuth_rad) and math.isfinite(a):
-            a_err[i].append(math.degrees(abs((d.azimuth_rad - a + math.pi) % (2 * math.pi) - math.pi)))
+            a_err[i].append(math.degrees(abs(difference(d.azimuth_rad, a))))
     return _summary(m, r_err, a_err)
 
 
@@ -91,8 +92,17 @@ def combine(reports: list[dict]) -> dict:
 
 
 def public(report: dict) -> dict:
-    """The report without its private error lists (for JSON)."""
-    return {k: v for k, v in report.items() if not k.startswith("_")}
+    """The report without its private error lists, NaN as None (for JSON)."""
+    def clean(v):
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [clean(x) for x in v]
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        return v
+
+    return clean({k: v for k, v in report.items() if not k.startswith("_")})
 
 
 def format_report(report: dict, protocol: str, method: str, title: str = "") -> str:

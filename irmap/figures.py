@@ -116,7 +116,8 @@ def draw_dual_figure(tests: ScanSet, out_dir: str | Path) -> Path:
         ax.set_xlabel("scan angle (deg)")
     for ax in axes[:, 0]:
         ax.set_ylabel("intensity (V)")
-    fig.suptitle(f"two sensors, 11 cm apart (simulated, seed {tests.meta.get('seed')})", fontsize=10)
+    fig.suptitle(f"two sensors, {tests.separation_m * 100:.0f} cm apart (simulated, seed {tests.meta.get('seed')})",
+                 fontsize=10)
     fig.tight_layout()
     path = out_dir / FIGURE_FILES["dual"]
     fig.savefig(path)

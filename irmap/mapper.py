@@ -16,7 +16,7 @@ chi-square gate; one outside every landmark's wider "new" gate starts a landmark
 in between is left unused rather than risk a duplicate. A landmark is confirmed after
 ``confirm_after`` sightings. Every update keeps its normalised innovation squared (NIS).
 
-filterpy facts this module relies on (``shared/notes``): its ``predict`` is linear, so the
+filterpy facts this module relies on (checked against filterpy 2.0.0): its ``predict`` is linear, so the
 motion model is applied here and the filter's x and P set; the state grows by resizing x, P
 and the private identity ``_I``; z and h(x) are column vectors; the azimuth residual is
 wrapped by the ``residual`` hook, and angles in the state are wrapped after each update.
@@ -199,6 +199,10 @@ class Mapper:
         """Fuse one scan's detections; returns the landmark id each was given (None: unused)."""
         out = []
         for obs in observations:
+            if obs.type == "undecided":        # a classifier that could not tell: nothing to map
+                out.append(None)
+                self.unused += 1
+                continue
             if obs.type not in LANDMARK_TYPES:
                 raise ValueError(f"unknown landmark type {obs.type!r}")
             if not (math.isfinite(obs.range_m) and math.isfinite(obs.azimuth_rad)):

@@ -1,4 +1,5 @@
-"""A small progress bar on stderr for long runs (silent when stderr is not a terminal)."""
+"""A small progress bar on stderr for long runs (one line per finished stage when stderr is
+not a terminal)."""
 
 from __future__ import annotations
 

@@ -55,20 +55,22 @@ class Grid:
 
 @dataclass(frozen=True)
 class ProtocolConfig:
-    floor_v: float = 0.3
-    search_max_m: float = 1.5
-    ref_start_m: float = 0.15
-    ref_step_m: float = 0.025
-    grid_single: Grid = Grid(math.radians(-120), math.radians(120), math.radians(0.15))
-    grid_dual: Grid = Grid(math.radians(-60), math.radians(60), math.radians(0.15))
-    a_per_type: int = 30
-    a_range_min_m: float = 0.15
-    a_azimuth_min_rad: float = math.radians(-45)
-    a_azimuth_max_rad: float = math.radians(45)
-    b_per_type: int = 40
-    b_range_min_m: float = 0.15
-    b_flank_fraction: float = 0.8
-    b_margin_rad: float = math.radians(1.0)
+    """The protocols' settings, from ``configs/protocols.yaml`` (none defaulted here)."""
+
+    floor_v: float
+    search_max_m: float
+    ref_start_m: float
+    ref_step_m: float
+    grid_single: Grid
+    grid_dual: Grid
+    a_per_type: int
+    a_range_min_m: float
+    a_azimuth_min_rad: float
+    a_azimuth_max_rad: float
+    b_per_type: int
+    b_range_min_m: float
+    b_flank_fraction: float
+    b_margin_rad: float
 
     def grid(self, n_sensors: int) -> Grid:
         return self.grid_single if n_sensors == 1 else self.grid_dual
@@ -254,14 +256,17 @@ class Lab:
         ranges_used = {}
         for kind in TARGET_TYPES:
             top = self.max_range_m(kind, 1)
-            ranges_used[kind] = [p.a_range_min_m * 100, round(top * 100, 2)]
+            drawn = []
             for _ in range(p.a_per_type):
                 r = float(rng.uniform(p.a_range_min_m, top))
                 az = float(rng.uniform(p.a_azimuth_min_rad, p.a_azimuth_max_rad))
                 refl = float(rng.uniform(1 - reflectivity_spread, 1 + reflectivity_spread)) if reflectivity_spread else 1.0
                 rows.append((kind, r, az, refl, self._scan(kind, r, az, 1, angles, rng, refl)))
+                drawn.append(r)
                 self.progress(len(rows), total, "paper-a")
+            ranges_used[kind] = [round(min(drawn) * 100, 2), round(max(drawn) * 100, 2)]
         meta = self._meta("paper-a", seed, 1, ranges_cm=ranges_used,
+                          range_rule="uniform in [range_min, max range]",
                           azimuth_deg=[math.degrees(p.a_azimuth_min_rad), math.degrees(p.a_azimuth_max_rad)],
                           reflectivity_spread=reflectivity_spread, **self.limits(1))
         return self._assemble(rows, angles, 1, meta)

@@ -14,7 +14,7 @@ import numpy as np
 
 from .dataset import DatasetError, ScanSet
 from .detection import TARGET_TYPES
-from .features import central, noise_level
+from .features import central, cog, noise_level
 
 __all__ = ["ReferenceLibrary", "TypeReferences"]
 
@@ -48,7 +48,7 @@ class ReferenceLibrary:
     """
 
     def __init__(self, refs: ScanSet, saturation_v: float | None = None):
-        where = refs.meta.get("protocol", "reference set")
+        where = refs.source or refs.meta.get("protocol", "reference set")
         missing = [t for t in TARGET_TYPES if not np.any(refs.truth_type == t)]
         if missing:
             raise DatasetError(f"{where}: the reference set lacks type {missing[0]!r} (it needs all of {', '.join(TARGET_TYPES)})")
@@ -63,6 +63,7 @@ class ReferenceLibrary:
         self.saturation_tol_v = max(3 * self.noise_v, 1e-3 * self.saturation_v)
         self._by_type = {t: self._build(t, refs.scan_angle_rad, refs.intensity_v) for t in TARGET_TYPES}
         self._grid_cache: dict = {}
+        self.derived: dict = {}       # what methods compute from this library, kept with it
 
     def _build(self, kind: str, angles: np.ndarray, intensity: np.ndarray) -> TypeReferences:
         idx = np.nonzero(self.refs.truth_type == kind)[0]
@@ -71,7 +72,7 @@ class ReferenceLibrary:
         cent = [[central(angles, v, self.noise_v) for v in scan] for scan in scans]
         central_v = np.array([np.mean([c.intensity_v for c in cs]) for cs in cent])
         centre = np.array([np.mean([c.angle_rad for c in cs]) for cs in cent])
-        cogs = np.array([[_cog(angles, v) for v in scan] for scan in scans])
+        cogs = np.array([[cog(angles, v) for v in scan] for scan in scans])
         cog_v = np.array([np.mean([np.interp(c, angles, v) for c, v in zip(cs, scan)]) for cs, scan in zip(cogs, scans)])
         saturated = central_v >= self.saturation_v - self.saturation_tol_v
         return TypeReferences(self.refs.truth_range_m[idx], scans, central_v, centre, cogs.mean(axis=1),
@@ -93,6 +94,7 @@ class ReferenceLibrary:
             other.__dict__.update(self.__dict__)
             other.angles_rad = a
             other._grid_cache = {}
+            other.derived = {}
             other._by_type = {}
             for t, r in self._by_type.items():
                 scans = np.stack([[np.interp(a, self.angles_rad, v, left=0.0, right=0.0) for v in s] for s in r.scans])
@@ -106,6 +108,7 @@ class ReferenceLibrary:
         other = object.__new__(ReferenceLibrary)
         other.__dict__.update(self.__dict__)
         other._grid_cache = {}
+        other.derived = {}
         other._by_type = dict(self._by_type)
         r = self._by_type[kind]
         keep = np.arange(r.range_m.size) != index
@@ -161,7 +164,3 @@ class ReferenceLibrary:
         lo, hi, t = self.bracket(kind, central_v, curve)
         return float(r.range_m[lo] + t * (r.range_m[hi] - r.range_m[lo]))
 
-
-def _cog(angles, v):
-    w = np.clip(v - v.min(), 0.0, None)
-    return float(np.sum(angles * w) / np.sum(w)) if w.sum() > 0 else 0.0

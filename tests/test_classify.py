@@ -86,12 +86,21 @@ def test_bad_input_is_refused_with_the_reason(protocol_sets):
 def test_a_scan_that_does_not_cross_is_undecided(protocol_sets):
     lib = ReferenceLibrary(protocol_sets["refs-dual"])
     a = lib.angles_rad
-    left = 3.0 * np.exp(-0.5 * ((a + 0.2) / 0.05) ** 2)
-    pair = np.stack([left, 0.5 * left])            # maxima far apart? no: same place, never crossing
-    pair[1] = 1.5 * np.exp(-0.5 * ((a - 0.2) / 0.05) ** 2) * 0 + 0.4 * left[::-1] * 0 + 0.3 * left
-    clf = Classifier(lib, "rules", calibrated=False, thresholds=RuleThresholds(math.radians(0.0), 0.5))
-    d = clf.classify_scan(a, pair)
+    left = 4.0 * np.exp(-0.5 * ((a + 0.15) / 0.30) ** 2)       # broad and tall, peaks at -8.6 deg
+    right = 1.0 * np.exp(-0.5 * ((a - 0.15) / 0.05) ** 2)      # narrow and low, peaks at +8.6 deg
+    assert np.all(left > right)                                # so the two never cross
+    clf = Classifier(lib, "rules", calibrated=False, thresholds=RuleThresholds(math.radians(1.0), 0.5))
+    d = clf.classify_scan(a, np.stack([left, right]))
     assert d.type == "undecided" and d.confidence == 0.0 and math.isnan(d.range_m)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_blank_scan_is_undecided(protocol_sets, method):
+    lib = ReferenceLibrary(protocol_sets["refs-dual"])
+    rng = np.random.default_rng(0)
+    blank = np.clip(rng.normal(0.0, 0.01, (2, lib.angles_rad.size)), 0, None)
+    d = Classifier(lib, method, calibrated=False).classify_scan(lib.angles_rad, blank)
+    assert d.type == "undecided" and d.confidence == 0.0
 
 
 def test_classify_cli_json_has_exactly_the_keys(tmp_path, protocol_sets, capsys):

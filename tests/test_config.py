@@ -38,6 +38,7 @@ def _edit(tmp_path, name, old, new):
     ("adc_bits: 8", "adc_bits: eight", "electronics.adc_bits: expected an integer"),
     ("pattern: cos_power ", "pattern: laser ", "emitter.pattern: expected one of cos_power, gaussian"),
     ("  jitter_deg: 0.02", "", "turntable.jitter_deg: missing"),
+    ("floor_v: 0.0", "floor_v: 20.0", "electronics.floor_v: must be below saturation_v"),
 ])
 def test_bad_sensor_values_name_the_key(tmp_path, old, new, message):
     path = _edit(tmp_path, "sensor.yaml", old, new)

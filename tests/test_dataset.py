@@ -75,6 +75,14 @@ def test_corrupt_truncated_and_missing_files(tmp_path):
     (tmp_path / "set.json").write_text(json.dumps(header))
     with pytest.raises(DatasetError, match="version 99 is not supported"):
         load(tmp_path / "set")
+    header["version"] = True
+    (tmp_path / "set.json").write_text(json.dumps(header))
+    with pytest.raises(DatasetError, match="version True is not supported"):
+        load(tmp_path / "set")
+    header["version"], header["meta"] = 1, ["not", "a", "mapping"]
+    (tmp_path / "set.json").write_text(json.dumps(header))
+    with pytest.raises(DatasetError, match="meta must be a JSON object"):
+        load(tmp_path / "set")
     (tmp_path / "set.json").write_text("{not json")
     with pytest.raises(DatasetError, match="not a readable JSON sidecar"):
         load(tmp_path / "set")

@@ -26,5 +26,7 @@ def test_paper_b_table_2_from_table_1():
     assert [rep["per_type"][t]["correct_rate"] for t in TYPES] == pytest.approx([0.90, 1.0, 0.825, 0.925])
     assert [rep["per_type"][t]["error_2"] for t in TYPES] == pytest.approx([7 / 43, 0, 4 / 37, 3 / 40])
     assert rep["range_mae_cm"] == pytest.approx(1.0) and rep["azimuth_mae_deg"] == pytest.approx(np.degrees(0.01))
-    text = format_report(rep, "paper-b", "rules")
-    assert "36" in text and "91.3" in text
+    text = format_report(rep, "paper-b", "rules").splitlines()
+    assert text[1].split() == ["P", "36", "-", "4", "-", "40"]          # the paper's layout, its Table 1 row
+    overall = next(line for line in text if line.startswith("overall")).split()
+    assert overall[1] == "91.2" and overall[2] == "1.00"                # computed here: 146/160, 1 cm

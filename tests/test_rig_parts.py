@@ -7,7 +7,6 @@ import pytest
 from shapely.geometry import LineString, Point, Polygon
 
 from irmap_robot.beam import Pattern, ray_fan
-from irmap_robot.electronics import Electronics
 from irmap_robot.material import Material, return_strength
 from irmap_robot.turntable import Turntable, parallax_rad
 from irmap_robot.world import World
@@ -75,7 +74,9 @@ def test_room_polygon_is_seen_from_inside_and_pillar_from_outside():
 
 
 def test_electronics_rails_quantisation_and_averaging():
-    e = Electronics()
+    from irmap_robot.sensor import load_sensor_config
+
+    e = load_sensor_config().electronics
     assert e.lsb_v == pytest.approx(12.0 / 255)
     assert e.analog_v(np.array([0.0, 1e6])) == pytest.approx([0.0, 10.7])
     rng = np.random.default_rng(0)
@@ -98,9 +99,9 @@ def test_turntable_puts_the_pair_11_cm_apart_across_the_look_direction():
     assert origins[:, 0] == pytest.approx(np.array([[1.0, 2.055], [1.0, 1.945]]))
     assert origins[:, 1] == pytest.approx(np.array([[0.945, 2.0], [1.055, 2.0]]))
     assert look == pytest.approx(np.radians([0.0, 90.0]))
-    assert math.degrees(parallax_rad(0.30)) == pytest.approx(2 * math.degrees(math.asin(0.055 / 0.30)))
+    assert math.degrees(parallax_rad(0.30, 0.11)) == pytest.approx(2 * math.degrees(math.asin(0.055 / 0.30)))
     rng = np.random.default_rng(0)
-    jit = Turntable(1, jitter_rad=math.radians(0.02)).jittered(np.zeros(20000), rng)
+    jit = Turntable(1, 0.0, jitter_rad=math.radians(0.02)).jittered(np.zeros(20000), rng)
     assert np.std(jit) == pytest.approx(math.radians(0.02), rel=0.05)
 
 
@@ -122,3 +123,21 @@ def test_culling_never_changes_a_hit():
     np.testing.assert_allclose(a.distance_m, b.distance_m)
     np.testing.assert_allclose(a.cos_incidence, b.cos_incidence)
     assert np.isfinite(a.distance_m).all()
+
+
+def test_room_world_from_yaml_and_a_scan_of_its_nearest_wall(tmp_path):
+    """configs/room.yaml loads; from the room's middle, facing +y, the wall 1.5 m away returns
+    its normal, and no ray leaves the closed room."""
+    from irmap_robot.config import ConfigError, default_config_path
+    from irmap_robot.world import load_world
+
+    world = load_world(default_config_path("room.yaml"))
+    assert world.circle_center_m.shape == (3, 2) and len(world.polygons) == 2
+    hits = world.cast(np.tile([[1.8, 1.5]], (720, 1)), np.radians(np.arange(720) * 0.5))
+    assert np.isfinite(hits.distance_m).all()
+    up = world.cast(np.array([[1.8, 1.5]]), np.array([math.pi / 2]))
+    assert up.distance_m[0] == pytest.approx(1.5) and up.cos_incidence[0] == pytest.approx(1.0)
+    bad = tmp_path / "room.yaml"
+    bad.write_text(default_config_path("room.yaml").read_text().replace("radius_cm: 4.8", "radius_cm: -4.8", 1))
+    with pytest.raises(ConfigError, match=r"world\.cylinders\[0\]\.radius_cm"):
+        load_world(bad)

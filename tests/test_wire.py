@@ -35,7 +35,11 @@ def test_every_single_byte_corruption_is_caught():
                 parse(bytes(bad))
 
 
-@pytest.mark.parametrize("garbage", [b"", b"\n", b"hello\n", b"\xff\xfe\x00*1234\n", b"1 OK *12\n",
+def _signed(body: bytes) -> bytes:
+    return body + b" *" + f"{crc16(body + b' '):04X}".encode() + b"\n"
+
+
+@pytest.mark.parametrize("garbage", [_signed(b"1 ok"), _signed(b"1 OK  5"), b"", b"\n", b"hello\n", b"\xff\xfe\x00*1234\n", b"1 OK *12\n",
                                      b"1 OK *ZZZZ\n", b"x" * 300 + b"\n", b"1 OK\x07 *0000\n",
                                      b"99999 OK *0000\n"])
 def test_garbage_and_oversized_lines_raise_wire_errors(garbage):
@@ -64,6 +68,7 @@ def test_readings_round_trip_in_millidegrees_and_millivolts():
 
 def test_sequence_check_counts_lost_and_repeated_lines_across_the_wrap():
     seq = SequenceCheck()
-    got = [seq.see(s) for s in (65533, 65534, 65534, 1, 2, 5)]
-    assert got == [0, 0, -1, 2, 0, 2]
-    assert seq.lost == 4 and seq.repeated == 1
+    got = [seq.see(s) for s in (65533, 65534, 65534, 1, 2, 5, 4, 0, 1)]
+    R, X = SequenceCheck.REPEAT, SequenceCheck.RESET
+    assert got == [0, 0, R, 2, 0, 2, R, X, 0]      # an old line is a repeat; a restart at 0 a reset
+    assert seq.lost == 4 and seq.repeated == 2 and seq.resets == 1

@@ -16,9 +16,9 @@ import math
 import numpy as np
 
 from ..dataset import DatasetError, ScanSet
-from ..detection import Detection
+from ..detection import TARGET_TYPES, UNDECIDED, Detection
 from ..references import ReferenceLibrary
-from .base import estimate_many
+from .base import Estimate, estimate_many
 from .best import TemplateFit
 from .calibration import Calibration, calibrate, to_detection
 from .paper_a import LeastSquares, MatchedFilter
@@ -61,12 +61,15 @@ class Classifier:
         if method == "rules" and self.library.n_sensors != 2:
             raise DatasetError("the rules method needs two-sensor references and scans")
         self.calibration = calibrate(self.method, self.library) if calibrated else Calibration.uncalibrated(self.library)
+        # a scan whose every reading stays under half the dimmest reference's centre shows nothing
+        self.floor_v = 0.5 * min(float(self.library[t].central_v.min()) for t in TARGET_TYPES)
 
     def classify_scan(self, angles_rad: np.ndarray, scan: np.ndarray) -> Detection:
         """One scan ``(n_sensors, p)`` on the grid ``angles_rad``."""
         lib = self.library.on_grid(angles_rad)
-        return to_detection(self.method.estimate(lib, np.asarray(angles_rad, float), np.asarray(scan, float)),
-                            self.calibration)
+        scan = np.asarray(scan, float)
+        est = self.method.estimate(lib, np.asarray(angles_rad, float), scan)
+        return to_detection(self._screen(est, scan), self.calibration)
 
     def classify(self, scans: ScanSet) -> list[Detection]:
         self.check(scans)
@@ -74,11 +77,17 @@ class Classifier:
         a = scans.scan_angle_rad
         batch = getattr(self.method, "estimate_many", None)
         estimates = batch(lib, a, scans.intensity_v) if batch else estimate_many(self.method, lib, a, scans.intensity_v)
-        return [to_detection(e, self.calibration) for e in estimates]
+        return [to_detection(self._screen(e, s), self.calibration) for e, s in zip(estimates, scans.intensity_v)]
+
+    def _screen(self, est: Estimate, scan: np.ndarray) -> Estimate:
+        """Nothing in view, or nothing that fits: undecided, not guessed."""
+        if float(np.max(scan)) < self.floor_v or est.type not in TARGET_TYPES or not math.isfinite(est.range_m):
+            return Estimate(UNDECIDED, math.nan, est.azimuth_rad if math.isfinite(est.azimuth_rad) else math.nan)
+        return est
 
     def check(self, scans: ScanSet) -> None:
         """Refuse scans this library cannot judge, with the reason."""
-        where = scans.meta.get("source") or scans.meta.get("protocol") or "dataset"
+        where = scans.source or scans.meta.get("protocol") or "dataset"
         if scans.n_sensors != self.library.n_sensors:
             raise DatasetError(f"{where}: {scans.n_sensors}-sensor scans, but the references have "
                                f"{self.library.n_sensors} sensor(s)")

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from ..detection import TARGET_TYPES
+from ..detection import TARGET_TYPES, UNDECIDED
 from ..references import ReferenceLibrary
 from .base import Estimate, scan_centre
 
@@ -63,6 +63,8 @@ class TemplateFit:
             ranges[k] = r.range_m[pairs[j]] + t * (r.range_m[pairs[j] + 1] - r.range_m[pairs[j]])
             azimuths[k] = theta
         k = int(np.argmin(costs))
+        if not np.isfinite(costs[k]):
+            return Estimate(UNDECIDED, math.nan, math.nan, None, saturated)
         scores = -costs / max(float(costs[k]), 1e-12)
         return Estimate(TARGET_TYPES[k], float(ranges[k]), float(azimuths[k]), scores, saturated)
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..angles import wrap
 from ..detection import TARGET_TYPES, UNDECIDED, Detection
 from ..references import ReferenceLibrary
 from .base import Estimate
@@ -89,6 +90,7 @@ def to_detection(est: Estimate, cal: Calibration) -> Detection:
         cov = np.diag([np.inf, float(cal.azimuth_var_rad2.max())])
         return Detection(UNDECIDED, est.range_m, est.azimuth_rad, post, cov)
     d = TARGET_TYPES.index(est.type)
+    est = Estimate(est.type, est.range_m, wrap(est.azimuth_rad), est.scores, est.saturated)
     if est.scores is not None:
         post = np.exp(_log_softmax(cal.beta * est.scores))
     else:

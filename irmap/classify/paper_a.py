@@ -19,9 +19,11 @@ and its range (accuracy limited to the reference step). Several sensors are used
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from ..detection import TARGET_TYPES
+from ..detection import TARGET_TYPES, UNDECIDED
 from ..references import ReferenceLibrary
 from .base import Estimate, scan_centre, shift, summarize_many
 
@@ -36,16 +38,15 @@ class LeastSquares:
             raise ValueError(f"variant must be maxdip or cog, got {variant!r}")
         self.variant = variant
         self.name = f"ls-{variant}"
-        self._cache: dict = {}
 
     def _centred(self, lib: ReferenceLibrary, kind: str) -> np.ndarray:
         """The type's reference scans each moved so that its centre lies at 0 (cached)."""
-        key = (id(lib), kind)
-        if key not in self._cache:
+        key = (self.name, "centred", kind)
+        if key not in lib.derived:
             r = lib[kind]
             centres = r.cog_rad if self.variant == "cog" else r.centre_rad
-            self._cache[key] = np.stack([shift(lib.angles_rad, sc, -c) for sc, c in zip(r.scans, centres)])
-        return self._cache[key]
+            lib.derived[key] = np.stack([shift(lib.angles_rad, sc, -c) for sc, c in zip(r.scans, centres)])
+        return lib.derived[key]
 
     def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray, summary=None) -> Estimate:
         theta, level, _ = scan_centre(angles, scan, lib.noise_v, self.variant, summary)
@@ -74,6 +75,8 @@ class LeastSquares:
             ranges[k] = lib.range_from_central(kind, level, curve)
             azimuths[k] = theta - centre
         k = int(np.argmin(errors))
+        if not np.isfinite(errors[k]):                 # saturated, and no saturated reference
+            return Estimate(UNDECIDED, math.nan, theta, None, saturated)
         scores = -errors / max(float(errors[k]), 1e-12)
         return Estimate(TARGET_TYPES[k], float(ranges[k]), float(azimuths[k]), scores, saturated)
 
@@ -83,17 +86,14 @@ class MatchedFilter:
 
     name = "matched"
 
-    def __init__(self):
-        self._spectra: dict = {}
-
     def _spectra_of(self, lib: ReferenceLibrary, kind: str, idx: np.ndarray, n: int):
         """Conjugate spectra ``(m, s, f)`` and sqrt(energy) ``(m,)`` of references ``idx``
         (computed once per library, grid and type)."""
-        key = (id(lib), kind, n)
-        if key not in self._spectra:
+        key = ("matched", "spectra", kind, n)
+        if key not in lib.derived:
             refs = lib[kind].scans
-            self._spectra[key] = (np.conj(np.fft.rfft(refs, n, axis=-1)), np.sqrt(np.sum(refs ** 2, axis=(1, 2))))
-        conj, energy = self._spectra[key]
+            lib.derived[key] = (np.conj(np.fft.rfft(refs, n, axis=-1)), np.sqrt(np.sum(refs ** 2, axis=(1, 2))))
+        conj, energy = lib.derived[key]
         return conj[idx], energy[idx]
 
     def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray, summary=None) -> Estimate:
@@ -138,6 +138,9 @@ class MatchedFilter:
         out = []
         for i in range(n_scans):
             k = int(np.argmax(peaks[i]))
+            if not np.isfinite(peaks[i, k]):
+                out.append(Estimate(UNDECIDED, math.nan, math.nan, None, bool(saturated[i])))
+                continue
             kind = TARGET_TYPES[k]
             azimuth = lags[i, k] * step
             range_m = ranges[i, k]

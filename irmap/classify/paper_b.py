@@ -74,17 +74,16 @@ class Rules:
 
     def __init__(self, thresholds: "RuleThresholds | str" = "learned"):
         self.thresholds = thresholds
-        self._learned: dict[int, RuleThresholds] = {}
 
     def thresholds_for(self, lib: ReferenceLibrary) -> RuleThresholds:
         if isinstance(self.thresholds, RuleThresholds):
             return self.thresholds
         if self.thresholds == "paper":
             return RuleThresholds()
-        key = id(lib.refs)
-        if key not in self._learned:
-            self._learned[key] = RuleThresholds.learned(lib)
-        return self._learned[key]
+        key = ("rules", "thresholds")
+        if key not in lib.derived:
+            lib.derived[key] = RuleThresholds.learned(lib)
+        return lib.derived[key]
 
     def decide(self, angles: np.ndarray, scan: np.ndarray, noise_v: float,
                thresholds: RuleThresholds = RuleThresholds(),

@@ -150,6 +150,15 @@ class Section:
             raise self.error(key, f"expected a non-empty string, got {value!r}")
         return value
 
+    def points_one(self, key: str) -> tuple[float, float]:
+        """One [x, y] pair in centimetres, returned in metres."""
+        value = self.raw(key)
+        ok = (isinstance(value, (list, tuple)) and len(value) == 2
+              and all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in value))
+        if not ok:
+            raise self.error(key, f"expected [x, y] in cm, got {value!r}")
+        return value[0] / 100.0, value[1] / 100.0
+
     def points(self, key: str, *, minimum: int = 1) -> list[tuple[float, float]]:
         """A list of [x, y] pairs in centimetres, returned in metres."""
         value = self.raw(key)

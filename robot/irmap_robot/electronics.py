@@ -22,15 +22,17 @@ __all__ = ["Electronics"]
 
 @dataclass(frozen=True)
 class Electronics:
-    gain_v_m2: float = 0.47
-    offset_v: float = -0.65
-    saturation_v: float = 10.7
-    floor_v: float = 0.0
-    noise_sigma_v: float = 0.1
-    samples_per_position: int = 100
-    adc_bits: int = 8
-    adc_min_v: float = 0.0
-    adc_max_v: float = 12.0
+    """The signal chain's constants, from ``configs/sensor.yaml`` (none defaulted here)."""
+
+    gain_v_m2: float
+    offset_v: float
+    saturation_v: float
+    floor_v: float
+    noise_sigma_v: float
+    samples_per_position: int
+    adc_bits: int
+    adc_min_v: float
+    adc_max_v: float
 
     def __post_init__(self):
         if not self.floor_v < self.saturation_v:

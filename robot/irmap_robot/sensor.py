@@ -6,7 +6,7 @@ volts); :func:`load_sensor_config` turns it into a frozen :class:`SensorConfig` 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
@@ -19,14 +19,16 @@ __all__ = ["SensorConfig", "load_sensor_config", "sensor_config_from_section"]
 
 @dataclass(frozen=True)
 class SensorConfig:
-    emitter: Pattern = Pattern("cos_power", 0.21)
-    detector: Pattern = Pattern("cos_power", 0.35)
-    ray_step_rad: float = 0.0087
-    ray_cutoff: float = 1e-3
-    electronics: Electronics = field(default_factory=Electronics)
-    separation_m: float = 0.11
-    jitter_rad: float = 0.0
-    source: str = "defaults"
+    """Every constant comes from the YAML (``load_sensor_config``); none is defaulted here."""
+
+    emitter: Pattern
+    detector: Pattern
+    ray_step_rad: float
+    ray_cutoff: float
+    electronics: Electronics
+    separation_m: float
+    jitter_rad: float
+    source: str = ""
 
     @cached_property
     def fan(self) -> RayFan:
@@ -63,7 +65,7 @@ def sensor_config_from_section(root: Section) -> SensorConfig:
     cutoff = rays.number("cutoff", minimum=0.0, maximum=0.5, exclusive_minimum=True)
     rays.done()
     el = root.section("electronics")
-    electronics = Electronics(
+    values = dict(
         gain_v_m2=el.number("gain_v_m2", minimum=0.0, exclusive_minimum=True),
         offset_v=el.number("offset_v"),
         saturation_v=el.number("saturation_v", minimum=0.0, exclusive_minimum=True),
@@ -74,11 +76,12 @@ def sensor_config_from_section(root: Section) -> SensorConfig:
         adc_min_v=el.number("adc_min_v"),
         adc_max_v=el.number("adc_max_v"),
     )
-    if not electronics.floor_v < electronics.saturation_v:
+    if not values["floor_v"] < values["saturation_v"]:
         raise el.error("floor_v", "must be below saturation_v")
-    if not electronics.adc_min_v < electronics.adc_max_v:
+    if not values["adc_min_v"] < values["adc_max_v"]:
         raise el.error("adc_max_v", "must be above adc_min_v")
     el.done()
+    electronics = Electronics(**values)
     table = root.section("turntable")
     separation = table.length("separation_cm", minimum=0.0)
     jitter = table.angle("jitter_deg", minimum=0.0, maximum=5.0)

@@ -21,8 +21,8 @@ SENSOR_NAMES = {1: ("centre",), 2: ("left", "right")}
 
 @dataclass(frozen=True)
 class Turntable:
-    n_sensors: int = 1
-    separation_m: float = 0.11
+    n_sensors: int
+    separation_m: float
     jitter_rad: float = 0.0
 
     def __post_init__(self):
@@ -60,7 +60,7 @@ class Turntable:
         return a + rng.normal(0.0, self.jitter_rad, size=a.shape)
 
 
-def parallax_rad(distance_m: float, separation_m: float = 0.11) -> float:
+def parallax_rad(distance_m: float, separation_m: float) -> float:
     """Table-angle difference between the two sensors' views of a point at ``distance_m``
     from the axis: ``2 asin(separation / 2 / distance)``."""
     return 2.0 * math.asin(0.5 * separation_m / distance_m)

@@ -96,8 +96,10 @@ def parse(raw: bytes) -> Line:
     if crc16(body.encode("ascii") + b" ") != want:
         raise WireError("checksum mismatch")
     words = body.split(" ")
-    if len(words) < 2 or not words[0].isdigit() or not words[1]:
-        raise WireError("line must start with a sequence number and a verb")
+    if len(words) < 2 or not words[0].isdigit() or not _VERB.fullmatch(words[1]):
+        raise WireError("line must start with a sequence number and an upper-case verb")
+    if any(not w for w in words):
+        raise WireError("empty word (two spaces in a row)")
     seq = int(words[0])
     if seq >= SEQ_MODULO:
         raise WireError(f"sequence number {seq} out of range")
@@ -106,21 +108,31 @@ def parse(raw: bytes) -> Line:
 
 class SequenceCheck:
     """Follows a sender's sequence numbers: each call says how many lines were lost before
-    this one (0 when none), or -1 for a repeat of the previous line."""
+    this one (0 when none), ``REPEAT`` for a line seen before (the previous one, or one older
+    than it: a gap of more than half the count), or ``RESET`` when the count restarts at 0
+    (a device that reset)."""
+
+    REPEAT = -1
+    RESET = -2
 
     def __init__(self):
         self.last: int | None = None
         self.lost = 0
         self.repeated = 0
+        self.resets = 0
 
     def see(self, seq: int) -> int:
         if self.last is None:
             self.last = seq
             return 0
         gap = (seq - self.last) % SEQ_MODULO
-        if gap == 0:
+        if seq == 0 and gap != 1:
+            self.resets += 1
+            self.last = 0
+            return self.RESET
+        if gap == 0 or gap > SEQ_MODULO // 2:
             self.repeated += 1
-            return -1
+            return self.REPEAT
         self.last = seq
         self.lost += gap - 1
         return gap - 1

@@ -23,7 +23,8 @@ from shapely.geometry import LineString, Point, Polygon
 from .config import Section, default_config_path, load_yaml
 from .material import Material, lookup, materials_from_config
 
-__all__ = ["World", "Hits", "TARGET_TYPES", "TargetSet", "target_world", "load_targets"]
+__all__ = ["World", "Hits", "TARGET_TYPES", "TargetSet", "target_world", "load_targets", "load_world",
+           "world_from_config"]
 
 TARGET_TYPES = ("plane", "corner", "edge", "cylinder")
 _EPS_M = 1e-9
@@ -343,3 +344,66 @@ def target_world(kind: str, range_m: float, azimuth_rad: float, targets: TargetS
         a = targets.cylinder_radius_m
         geom = (Point(*(o + (range_m + a) * u)), a)
     return World.from_shapes([(geom, material)])
+
+
+# -- worlds from configuration -------------------------------------------------------------
+def world_from_config(section: Section, base_dir=None) -> World:
+    """A world from a ``world:`` section: ``room`` (a polygon seen from inside), ``walls``
+    (polylines), ``pillars`` (polygons seen from outside) and ``cylinders``; materials
+    from ``materials`` or from the targets file named by ``materials_from``."""
+    from pathlib import Path
+
+    if section.has("materials"):
+        materials = materials_from_config(section.section("materials"))
+    else:
+        name = section.string("materials_from", "targets.yaml")
+        path = Path(base_dir or ".") / name
+        if not path.exists():
+            path = default_config_path(name)
+        materials = load_targets(path).materials
+    shapes = []
+
+    def polygon(s: Section, what: str):
+        pts = s.points("points_cm", minimum=3)
+        poly = Polygon(pts)
+        if not poly.is_valid:
+            raise s.error("points_cm", f"not a valid {what} polygon: {shapely.is_valid_reason(poly)}")
+        return poly
+
+    if section.has("room"):
+        s = section.section("room")
+        shapes.append((polygon(s, "room"), lookup(materials, s.string("material"), s, "material")))
+        s.done()
+    for key, kind in (("walls", "wall"), ("pillars", "pillar"), ("cylinders", "cylinder")):
+        items = section.raw(key, [])
+        if not isinstance(items, list):
+            raise section.error(key, f"expected a list of {kind}s")
+        for i, item in enumerate(items):
+            if not isinstance(item, dict):
+                raise section.error(f"{key}[{i}]", f"expected a mapping describing a {kind}")
+            s = Section(item, section._where, f"{section._path}.{key}[{i}]" if section._path else f"{key}[{i}]")
+            material = lookup(materials, s.string("material"), s, "material")
+            if kind == "wall":
+                line = LineString(s.points("points_cm", minimum=2))
+                if line.length <= 0:
+                    raise s.error("points_cm", "a wall needs a non-zero length")
+                shapes.append((line, material))
+            elif kind == "pillar":
+                shapes.append((polygon(s, "pillar"), material))
+            else:
+                c = s.points_one("centre_cm")
+                r = s.length("radius_cm", minimum=0.0, exclusive_minimum=True)
+                shapes.append(((Point(*c), r), material))
+            s.done()
+    section.done()
+    if not shapes:
+        raise section.error("room", "the world holds nothing")
+    return World.from_shapes(shapes)
+
+
+def load_world(path) -> World:
+    """The ``world:`` section of a room config (e.g. ``configs/room.yaml``)."""
+    from pathlib import Path
+
+    root = load_yaml(path)
+    return world_from_config(root.section("world"), base_dir=Path(path).parent)
