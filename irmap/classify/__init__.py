@@ -61,8 +61,10 @@ class Classifier:
         if method == "rules" and self.library.n_sensors != 2:
             raise DatasetError("the rules method needs two-sensor references and scans")
         self.calibration = calibrate(self.method, self.library) if calibrated else Calibration.uncalibrated(self.library)
-        # a scan whose every reading stays under half the dimmest reference's centre shows nothing
-        self.floor_v = 0.5 * min(float(self.library[t].central_v.min()) for t in TARGET_TYPES)
+        # a scan whose every reading stays within 10 noise sigmas of nothing shows nothing (noise
+        # from the references; without noise, a tenth of the dimmest reference's centre)
+        dimmest = min(float(self.library[t].central_v.min()) for t in TARGET_TYPES)
+        self.floor_v = 10 * self.library.noise_v if self.library.noise_v > 0 else 0.1 * dimmest
 
     def classify_scan(self, angles_rad: np.ndarray, scan: np.ndarray) -> Detection:
         """One scan ``(n_sensors, p)`` on the grid ``angles_rad``."""
