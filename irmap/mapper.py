@@ -32,7 +32,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import chi2
 
 from . import measurement as mm
-from .angles import wrap
+from irmap_robot.angles import wrap
 
 __all__ = ["Observation", "LandmarkEstimate", "Mapper", "LANDMARK_TYPES", "compose", "compose_jacobians"]
 

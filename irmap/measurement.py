@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from .angles import wrap
+from irmap_robot.angles import wrap
 
 __all__ = ["sensor_position", "point_h", "point_jacobians", "point_inverse",
            "wall_h", "wall_jacobians", "wall_inverse",

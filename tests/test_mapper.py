@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from irmap import measurement as mm
-from irmap.angles import wrap
+from irmap_robot.angles import wrap
 from irmap.mapper import Mapper, Observation, compose, compose_jacobians
 
 OFFSET = (0.05, 0.0)

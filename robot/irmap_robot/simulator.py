@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .angles import wrap
 from .material import return_strength
 from .sensor import SensorConfig
 from .turntable import Turntable
@@ -130,7 +131,7 @@ def glint_power(world: World, origins_m: np.ndarray, look_rad: np.ndarray, senso
         dist = np.hypot(d[:, 0], d[:, 1])
         a = world.circle_radius_m[j]
         bearing = np.arctan2(d[:, 1], d[:, 0])
-        off = (bearing - look + np.pi) % (2 * np.pi) - np.pi
+        off = wrap(bearing - look)
         w = sensor.emitter.gain(off) * sensor.detector.gain(off) / density_norm
         live = (w > 1e-6) & (dist > a) & (np.abs(off) <= fan.offsets_rad[-1])
         if not live.any():

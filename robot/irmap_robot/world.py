@@ -20,6 +20,7 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString, Point, Polygon
 
+from .angles import wrap
 from .config import Section, default_config_path, load_yaml
 from .material import Material, lookup, materials_from_config
 
@@ -173,7 +174,7 @@ class World:
             centre, half = self._bearings(o)                          # (m, n_surfaces)
             mid = 0.5 * (ang.max(axis=1) + ang.min(axis=1))
             spread = 0.5 * (ang.max(axis=1) - ang.min(axis=1))
-            gap = np.abs(_wrap(centre - mid[:, None]))
+            gap = np.abs(wrap(centre - mid[:, None]))
             visible = gap <= half + spread[:, None] + 1e-9            # (m, n_surfaces)
             self._cull_back_faces(o, visible)
             step = max(1, _CHUNK_RAYS // max(r, 1))
@@ -210,7 +211,7 @@ class World:
             da = self.seg_start_m[None, :, :] - o[:, None, :]
             db = self.seg_end_m[None, :, :] - o[:, None, :]
             ba = np.arctan2(da[..., 1], da[..., 0])
-            span = _wrap(np.arctan2(db[..., 1], db[..., 0]) - ba)
+            span = wrap(np.arctan2(db[..., 1], db[..., 0]) - ba)
             parts_c.append(ba + 0.5 * span)
             parts_h.append(0.5 * np.abs(span))
         if self.circle_center_m.shape[0]:
@@ -258,10 +259,6 @@ class World:
             hit = tj < dist
             c = np.take_along_axis(root, j[..., None], axis=2)[..., 0] / rad[j]
             dist[hit], cos_i[hit], surf[hit] = tj[hit], c[hit], (circ[j] + n_seg)[hit]
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 # -- the papers' four target primitives ----------------------------------------------------
