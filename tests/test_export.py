@@ -1,0 +1,60 @@
+"""Map exports: valid GeoJSON geometry, nav2 files that reload to what was written."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import shape
+
+from irmap.export import (FREE, UNKNOWN, occupancy, read_nav2, to_geojson, to_json, wall_endpoints,
+                          write_json, write_nav2)
+from irmap.mapper import LandmarkEstimate
+
+
+def sample_map():
+    cov = np.array([[1e-4, 2e-6], [2e-6, 4e-4]])
+    return [LandmarkEstimate(0, "plane", np.array([2.0, 0.0]), cov, 9, True, (-0.8, 0.9)),
+            LandmarkEstimate(1, "plane", np.array([1.5, math.pi / 2]), cov, 4, True, None),
+            LandmarkEstimate(2, "corner", np.array([2.0, 1.5]), cov, 5, True),
+            LandmarkEstimate(3, "edge", np.array([0.8, 0.6]), cov, 5, True),
+            LandmarkEstimate(4, "cylinder", np.array([0.9, -0.7]), cov, 6, True)]
+
+
+def test_wall_endpoints_lie_on_the_line_over_the_extent():
+    ends = wall_endpoints((2.0, 0.0), (-0.8, 0.9))
+    assert ends == pytest.approx(np.array([[2.0, -0.8], [2.0, 0.9]]))
+    ends = wall_endpoints((1.5, math.pi / 2), None)            # seen once: 10 cm either side of the foot
+    assert ends[:, 1] == pytest.approx([1.5, 1.5]) and np.ptp(ends[:, 0]) == pytest.approx(0.2)
+
+
+def test_geojson_geometries_are_valid_and_typed(tmp_path):
+    doc = json.loads(json.dumps(to_geojson(sample_map())))
+    kinds = [shape(f["geometry"]).geom_type for f in doc["features"]]
+    assert kinds == ["LineString", "LineString", "Point", "Point", "Polygon"]
+    assert all(shape(f["geometry"]).is_valid for f in doc["features"])
+    cyl = shape(doc["features"][4]["geometry"])
+    assert cyl.area == pytest.approx(math.pi * 0.048 ** 2, rel=0.03) and cyl.exterior.is_ccw
+    assert doc["features"][2]["properties"]["covariance"] == [[1e-4, 2e-6], [2e-6, 4e-4]]
+    assert "WGS 84" in doc["irmap:frame"]["note"]
+    back = json.loads(write_json(tmp_path / "map.json", to_json(sample_map())).read_text())
+    assert back["landmarks"][4]["position_m"] == [0.9, -0.7] and back["landmarks"][0]["line"]["rho_m"] == 2.0
+
+
+def test_nav2_map_reloads_to_the_occupancy_written(tmp_path):
+    grid, origin = occupancy(sample_map(), resolution_m=0.05)
+    assert (grid == 100).any() and (grid == -1).any()
+    grid[0, :3] = 0                                             # a few free cells too
+    pgm, meta = write_nav2(tmp_path / "room", grid, 0.05, origin)
+    head = pgm.read_bytes()[:20].split(b"\n")
+    assert head[0] == b"P5" and head[1] == b"%d %d" % (grid.shape[1], grid.shape[0]) and head[2] == b"255"
+    back, res, org = read_nav2(meta)
+    np.testing.assert_array_equal(back, grid)
+    assert res == 0.05 and org == pytest.approx([origin[0], origin[1], 0.0])
+    img = np.frombuffer(pgm.read_bytes().split(b"\n", 3)[3], dtype=np.uint8)
+    assert set(np.unique(img)) <= {0, FREE, UNKNOWN}
+    # the cylinder's centre cell is occupied
+    col = int((0.9 - origin[0]) / 0.05)
+    row = int((-0.7 - origin[1]) / 0.05)
+    assert grid[row, col] == 100
