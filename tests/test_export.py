@@ -5,7 +5,6 @@ import math
 
 import numpy as np
 import pytest
-import shapely
 from shapely.geometry import shape
 
 from irmap.export import (FREE, UNKNOWN, occupancy, read_nav2, to_geojson, to_json, wall_endpoints,

@@ -55,7 +55,6 @@ def run(mode, seed):
     truth_of = {}
     seen = {}
     single_err = []
-    est_pose = poses[0].copy()
     for k, pose in enumerate(poses):
         if k:
             noisy_u = incs[k - 1] + rng.multivariate_normal([0, 0, 0], U_COV)
