@@ -9,7 +9,8 @@ world:
     points_cm: [[0, 0], [400, 0], [400, 300], [0, 300]]
     material: white_paint
   walls:                                # extra wall panels over the room's boundary
-    - points_cm: [[0, 60], [0, 240]]
+    - points_cm: [[0.2, 60], [0.2, 240]]     # 2 mm proud of the painted wall (coincident
+                                             # surfaces would flicker between materials)
       material: wood
   pillars:                              # seen from outside: convex edges
     - points_cm: [[250, 120], [290, 120], [290, 160], [250, 160]]

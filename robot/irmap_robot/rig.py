@@ -1,0 +1,148 @@
+"""The rig as irmap drives it: a mobile base that reports odometry, and a turntable that scans.
+
+Two implementations share the small :class:`Rig` interface: :class:`SimulatedRig` here (the
+physics simulator in a world) and the serial driver for the real rig (``irmap_robot.driver``),
+which speaks the wire protocol of ``docs/protocol.md``. Whatever crosses the interface is
+quantised as the wire carries it, so the simulated rig and the rig emulated over a serial
+line give the same numbers:
+
+- table angles: whole millidegrees (``scan(start_mdeg, step_mdeg, count)``);
+- readings: whole millivolts (mean and standard deviation of each position's samples);
+- odometry: whole micrometres and microradians.
+
+Frames: the robot's pose is ``(x_m, y_m, heading_rad)`` in the world frame; an odometry
+increment ``(dx_m, dy_m, dtheta_rad)`` is in the robot's frame at the start of the move; the
+turntable's axis sits at ``table_offset_m = (forward, left)`` in the robot's frame, table
+angles counter-clockwise from the robot's heading.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from .angles import wrap
+from .sensor import SensorConfig
+from .simulator import ScanReading, Simulator
+from .world import World
+
+__all__ = ["Rig", "RigInfo", "OdometryNoise", "SimulatedRig", "compose", "scan_angles_rad",
+           "quantise_odometry", "quantise_reading"]
+
+
+@dataclass(frozen=True)
+class RigInfo:
+    """What a rig says about itself. n_sensors: 1 or 2; separation_m: between the sensors of a
+    pair; table_offset_m: the table's axis in the robot frame (forward, left)."""
+
+    name: str
+    version: str
+    n_sensors: int
+    separation_m: float
+    table_offset_m: tuple[float, float]
+
+
+class Rig(Protocol):
+    """What a mapping session needs from a robot."""
+
+    info: RigInfo
+
+    def drive(self, u) -> np.ndarray:
+        """Drive the increment ``u = (dx_m, dy_m, dtheta_rad)`` (robot frame) and return what
+        the odometry measured, shape (3,)."""
+
+    def scan(self, start_mdeg: int, step_mdeg: int, count: int) -> ScanReading:
+        """Step the table through ``start + k * step`` (k < count) and read every sensor."""
+
+    def close(self) -> None:
+        """Release the rig."""
+
+
+def compose(pose, u) -> np.ndarray:
+    """``pose (+) u``: the pose after the move ``u`` given in the robot's frame."""
+    x, y, th = (float(v) for v in pose)
+    c, s = math.cos(th), math.sin(th)
+    return np.array([x + u[0] * c - u[1] * s, y + u[0] * s + u[1] * c, wrap(th + u[2])])
+
+
+def scan_angles_rad(start_mdeg: int, step_mdeg: int, count: int) -> np.ndarray:
+    """The commanded table angles (count,) of a scan."""
+    return np.radians((int(start_mdeg) + int(step_mdeg) * np.arange(int(count))) / 1000.0)
+
+
+def quantise_reading(v: np.ndarray) -> np.ndarray:
+    """Volts to whole millivolts and back, as the wire carries readings."""
+    return np.round(np.asarray(v, dtype=float) * 1000.0) / 1000.0
+
+
+def quantise_odometry(u) -> np.ndarray:
+    """An odometry increment to whole micrometres and microradians, as the wire carries it."""
+    return np.round(np.asarray(u, dtype=float) * 1e6) / 1e6
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """Odometry errors, zero-mean Gaussian per move of length d and turn dtheta:
+
+    sigma_forward = forward_fraction * d, sigma_lateral = lateral_fraction * d,
+    sigma_heading = heading_per_rad * |dtheta| + heading_per_m * d.
+    """
+
+    forward_fraction: float
+    lateral_fraction: float
+    heading_per_rad: float
+    heading_per_m: float
+
+    def covariance(self, u) -> np.ndarray:
+        """(3, 3) covariance of the odometry's error for the move ``u``."""
+        d = math.hypot(u[0], u[1])
+        sd = np.array([self.forward_fraction * d, self.lateral_fraction * d,
+                       self.heading_per_rad * abs(u[2]) + self.heading_per_m * d])
+        return np.diag(np.maximum(sd, 1e-9) ** 2)
+
+
+class SimulatedRig:
+    """The physics simulator on a robot that drives exactly what it is told, while its odometry
+    reports each move with errors (the inverse view of wheel slip: the estimate drifts, the
+    truth follows the plan).
+
+    Parameters
+    ----------
+    world, sensor : the scene and the sensor model
+    n_sensors : 1 or 2
+    start_pose : (3,) the robot's true starting pose
+    table_offset_m : (forward, left) of the table's axis on the robot
+    odometry : its error model
+    seed : seeds the scan noise and the odometry errors (independent streams)
+    """
+
+    def __init__(self, world: World, sensor: SensorConfig, n_sensors: int, start_pose,
+                 table_offset_m, odometry: OdometryNoise, seed: int):
+        scan_seq, odo_seq = np.random.SeedSequence(seed).spawn(2)
+        self.simulator = Simulator(sensor, world, n_sensors, rng=np.random.default_rng(scan_seq))
+        self.odometry = odometry
+        self._odo_rng = np.random.default_rng(odo_seq)
+        self.true_pose = np.asarray(start_pose, dtype=float).copy()
+        self.info = RigInfo("simulated", "1", n_sensors, float(sensor.separation_m),
+                            (float(table_offset_m[0]), float(table_offset_m[1])))
+
+    def table_pose(self, pose=None) -> np.ndarray:
+        """The table axis' pose in the world for a robot pose (the true one by default)."""
+        return compose(self.true_pose if pose is None else pose, (*self.info.table_offset_m, 0.0))
+
+    def drive(self, u) -> np.ndarray:
+        u = np.asarray(u, dtype=float)
+        self.true_pose = compose(self.true_pose, u)
+        noise = self._odo_rng.multivariate_normal(np.zeros(3), self.odometry.covariance(u))
+        return quantise_odometry(u + noise)
+
+    def scan(self, start_mdeg: int, step_mdeg: int, count: int) -> ScanReading:
+        angles = scan_angles_rad(start_mdeg, step_mdeg, count)
+        r = self.simulator.scan(angles, self.table_pose())
+        return ScanReading(angles, quantise_reading(r.intensity_v), quantise_reading(r.intensity_std_v))
+
+    def close(self) -> None:
+        pass
