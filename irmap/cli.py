@@ -123,7 +123,38 @@ def build_parser() -> argparse.ArgumentParser:
     fig.add_argument("--out", metavar="DIR", default="docs/figures", help="output folder (default docs/figures)")
     fig.add_argument("--seed", type=_seed, default=0)
     _add_config_options(fig)
+
+    run = sub.add_parser("run", help="run a mapping session (the simulated robot, or the rig the config names)",
+                         description="Drive the config's trajectory, scan at every stop, detect, map; write the "
+                                     "session log, the map and, when the truth is known, metrics.json.")
+    run.add_argument("--config", required=True, metavar="YAML", help="session config, e.g. configs/room.yaml")
+    run.add_argument("--out", metavar="DIR", help="output folder (default logs/<config>-seed<seed>)")
+    run.add_argument("--seed", type=_seed, help="seed of the scan noise and odometry errors (default: the config's)")
+    _add_session_options(run)
+
+    rep = sub.add_parser("replay", help="re-run detection and mapping from a session log",
+                         description="Re-run segmentation, classification and mapping from a log's raw scans, "
+                                     "with the settings it was made with or others (--set).")
+    rep.add_argument("log", metavar="LOG", help="a session log (session.jsonl) or the folder holding one")
+    rep.add_argument("--out", metavar="DIR", help="write the replayed map and metrics here")
+    _add_session_options(rep)
+
+    exp = sub.add_parser("export", help="export a feature map for navigation",
+                         description="Export the map of a map.json, a session folder or a session log "
+                                     "(replayed) as GeoJSON, a nav2 occupancy map, landmark JSON or a PNG.")
+    exp.add_argument("source", metavar="MAP_OR_LOG", help="map.json, session.jsonl, or a session folder")
+    exp.add_argument("--format", required=True, choices=("geojson", "nav2", "json", "png"))
+    exp.add_argument("-o", "--output", required=True, metavar="PATH",
+                     help="output file (nav2: the .yaml; its .pgm is written beside it)")
+    exp.add_argument("--resolution-cm", type=_positive, default=5.0, help="nav2 cell size (default 5 cm)")
+    exp.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     return parser
+
+
+def _add_session_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config setting, e.g. --set mapping.mode=known (repeatable)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
 
 
 def _version() -> str:
@@ -290,6 +321,112 @@ def _cmd_evaluate(args) -> int:
     return 0
 
 
+def _config_path(text: str) -> Path:
+    from irmap_robot.config import default_config_path
+
+    p = Path(text)
+    if not p.exists() and default_config_path(p.name).exists():
+        return default_config_path(p.name)
+    return p
+
+
+def _cmd_run(args) -> int:
+    import time
+
+    from .progress import Progress
+    from .report import summary, write_outputs
+    from .session import load_session, run, session_metrics
+
+    overrides = list(args.set) + ([f"seed={args.seed}"] if args.seed is not None else [])
+    cfg = load_session(_config_path(args.config), overrides)
+    out = Path(args.out) if args.out else Path("logs") / f"{Path(cfg.source).stem}-seed{cfg.seed}"
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "session.jsonl"
+    if log.exists():
+        log.unlink()                     # a fresh session; old outputs of the folder are replaced
+    progress = Progress(enabled=not args.quiet)
+    rig = _open_rig(cfg)
+    t0 = time.perf_counter()
+    try:
+        steps, detector = run(cfg, rig, log, progress=progress)
+    finally:
+        rig.close()
+    metrics = session_metrics(cfg, detector, steps)
+    write_outputs(out, steps, metrics)
+    print(f"session: seed {cfg.seed}, {Path(cfg.source).name}, output in {out}")
+    print(summary(steps, metrics, time.perf_counter() - t0))
+    return 0
+
+
+def _open_rig(cfg):
+    if cfg.rig is not None:
+        from irmap_robot.config import Section
+        from irmap_robot.driver import SerialRig
+
+        return SerialRig.from_config(Section(cfg.rig, cfg.source, "rig"))
+    return cfg.simulated_rig()
+
+
+def _log_path(text: str) -> Path:
+    p = Path(text)
+    if p.is_dir():
+        p = p / "session.jsonl"
+    return p
+
+
+def _cmd_replay(args) -> int:
+    import time
+
+    from .progress import Progress
+    from .report import summary, write_outputs
+    from .session import replay, session_metrics
+
+    t0 = time.perf_counter()
+    log = _log_path(args.log)
+    cfg, steps, detector, skipped = replay(log, args.set, progress=Progress(enabled=not args.quiet))
+    for s in skipped:
+        where = f"line {s.line} (byte {s.offset})" if s.line > 0 else "a record"
+        print(f"irmap: replay: skipped {where}: {s.reason}", file=sys.stderr)
+    if not steps:
+        raise ConfigErrorForCli(f"{log}: no complete scan record to replay")
+    metrics = session_metrics(cfg, detector, steps)
+    if args.out:
+        write_outputs(Path(args.out), steps, metrics)
+    print(f"replay: {len(steps)} scans of {log}" + (f", {len(skipped)} damaged line(s) skipped" if skipped else ""))
+    print(summary(steps, metrics, time.perf_counter() - t0))
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from . import export
+    from .session import replay
+
+    src = Path(args.source)
+    if src.is_dir():
+        src = src / "map.json" if (src / "map.json").exists() else src / "session.jsonl"
+    if src.suffix == ".jsonl":
+        _, steps, _, _ = replay(src, progress=None)
+        landmarks = [lm for lm in (steps[-1].landmarks if steps else []) if lm.confirmed]
+    else:
+        landmarks = export.read_json(src)
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if args.format == "json":
+        export.write_json(out, export.to_json(landmarks))
+    elif args.format == "geojson":
+        export.write_json(out, export.to_geojson(landmarks))
+    elif args.format == "nav2":
+        if not landmarks:
+            raise ConfigErrorForCli(f"{src}: the map is empty; nothing to draw")
+        res = args.resolution_cm / 100.0
+        grid, origin = export.occupancy(landmarks, res)
+        export.write_nav2(out.with_suffix(""), grid, res, origin)
+    else:
+        export.write_png(landmarks, out)
+    print(f"export: {len(landmarks)} landmarks to {out}")
+    return 0
+
+
 class ConfigErrorForCli(Exception):
     """A bad combination of command-line options."""
 
@@ -299,11 +436,13 @@ def main(argv: list[str] | None = None) -> int:
     from irmap_robot.config import ConfigError
 
     from .dataset import DatasetError
+    from .sessionlog import LogError
 
     try:
         return {"simulate": _cmd_simulate, "ranges": _cmd_ranges, "figures": _cmd_figures,
-                "classify": _cmd_classify, "evaluate": _cmd_evaluate}[args.command](args)
-    except (ConfigError, DatasetError, ConfigErrorForCli) as exc:
+                "classify": _cmd_classify, "evaluate": _cmd_evaluate, "run": _cmd_run, "replay": _cmd_replay,
+                "export": _cmd_export}[args.command](args)
+    except (ConfigError, DatasetError, ConfigErrorForCli, LogError) as exc:
         print(f"irmap: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:              # the reader went away (| head): not an error

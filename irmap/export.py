@@ -55,7 +55,8 @@ def _geometry(lm: LandmarkEstimate, radius_m: float):
     if lm.type == "plane":
         return LineString(wall_endpoints(lm.mean, lm.extent_m))
     if lm.type == "cylinder":
-        return shapely.geometry.polygon.orient(Point(*lm.mean).buffer(radius_m, quad_segs=8), sign=1.0)
+        r = lm.radius_m if lm.radius_m > 0 else radius_m
+        return shapely.geometry.polygon.orient(Point(*lm.mean).buffer(r, quad_segs=8), sign=1.0)
     return Point(*lm.mean)
 
 
@@ -71,7 +72,7 @@ def to_json(landmarks: list[LandmarkEstimate], radius_m: float = 0.048) -> dict:
         else:
             item["position_m"] = [float(v) for v in lm.mean]
             if lm.type == "cylinder":
-                item["radius_m"] = radius_m
+                item["radius_m"] = float(lm.radius_m if lm.radius_m > 0 else radius_m)
         out.append(item)
     return {"format": "irmap-feature-map", "version": 1, "frame": "map",
             "units": {"length": "m", "angle": "rad"},
@@ -157,3 +158,47 @@ def write_json(path: str | Path, doc: dict) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     return path
+
+
+def read_json(path: str | Path) -> list[LandmarkEstimate]:
+    """Landmarks back from a landmark JSON written by :func:`to_json` (every one confirmed)."""
+    from .dataset import DatasetError
+
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{path}: not JSON ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != "irmap-feature-map":
+        raise DatasetError(f"{path}: not an irmap feature map (format irmap-feature-map)")
+    if doc.get("version") != 1:
+        raise DatasetError(f"{path}: feature map version {doc.get('version')!r}; this irmap reads 1")
+    out = []
+    for i, item in enumerate(doc.get("landmarks", [])):
+        try:
+            kind = item["type"]
+            if kind == "plane":
+                mean = np.array([item["line"]["rho_m"], item["line"]["phi_rad"]], float)
+                ends = np.asarray(item["endpoints_m"], float)
+                c, s = math.cos(mean[1]), math.sin(mean[1])
+                along = sorted(float(-p[0] * s + p[1] * c) for p in ends)
+                extent = (along[0], along[1])
+            else:
+                mean = np.asarray(item["position_m"], float).reshape(2)
+                extent = None
+            cov = np.asarray(item["covariance"], float).reshape(2, 2)
+            radius = float(item.get("radius_m", 0.0))
+            out.append(LandmarkEstimate(int(item["id"]), kind, mean, cov, int(item.get("sightings", 0)), True,
+                                        extent, radius))
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise DatasetError(f"{path}: landmarks[{i}]: malformed ({exc})") from None
+    return out
+
+
+def write_png(landmarks: list[LandmarkEstimate], path: str | Path, truth=None, poses=None) -> Path:
+    """A picture of the map (see :func:`irmap.figures.map_png`)."""
+    from .figures import map_png
+
+    return map_png(landmarks, path, truth=truth, poses=poses)

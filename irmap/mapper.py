@@ -55,12 +55,17 @@ class Observation:
     range_m: float
     azimuth_rad: float
     covariance: np.ndarray
+    posterior: np.ndarray | None = None     # (4,) over TARGET_TYPES, when the source gives one
+    radius_m: float | None = None           # a cylinder's radius (the mapper's default if None)
 
 
 @dataclass
 class LandmarkEstimate:
     """A landmark of the map. mean : (2,) (rho, phi) for a wall, (x, y) otherwise, world
-    frame; covariance : (2, 2); extent_m : a wall's observed span along its line (min, max)."""
+    frame; covariance : (2, 2); extent_m : a wall's observed span along its line (min, max),
+    measured as -x sin(phi) + y cos(phi) of the foot points; radius_m : a cylinder's;
+    type_posterior : (4,) over TARGET_TYPES, the product of its detections' posteriors
+    (None for generic points)."""
 
     id: int
     type: str
@@ -69,6 +74,8 @@ class LandmarkEstimate:
     sightings: int
     confirmed: bool
     extent_m: tuple[float, float] | None = None
+    radius_m: float = 0.0
+    type_posterior: np.ndarray | None = None
 
 
 @dataclass
@@ -79,6 +86,8 @@ class _Landmark:
     sightings: int = 1
     ekf: ExtendedKalmanFilter | None = None
     extent: list = field(default_factory=list)
+    radius_m: float = 0.0
+    log_posterior: np.ndarray | None = None
 
 
 def compose(pose, u) -> np.ndarray:
@@ -128,7 +137,6 @@ class Mapper:
         self.gate = float(chi2.ppf(gate_probability, 2))
         self.new_gate = float(chi2.ppf(new_probability, 2))
         self.confirm_after = int(confirm_after)
-        self._models = {kind: self._model(kind) for kind in LANDMARK_TYPES}
         self.landmarks: list[_Landmark] = []
         self.nis: list[float] = []
         self.unused = 0
@@ -173,26 +181,29 @@ class Mapper:
         self._pose_cov = np.zeros((3, 3)) if covariance is None else np.asarray(covariance, dtype=float)
 
     # -- measurement models per landmark type ------------------------------------------------
-    def _model(self, kind: str):
-        """(h, jacobians, inverse) of a landmark type, each taking (pose, landmark or z)."""
-        o, rad = self.offset_m, self.radius_m
+    def _h(self, lm, pose, mean):
+        o = self.offset_m
+        if lm.type == "plane":
+            return mm.wall_h(pose, mean, o)
+        if lm.type == "cylinder":
+            return mm.cylinder_h(pose, mean, lm.radius_m, o)
+        return mm.point_h(pose, mean, o)
+
+    def _jac(self, lm, pose, mean):
+        o = self.offset_m
+        if lm.type == "plane":
+            return mm.wall_jacobians(pose, mean, o)
+        if lm.type == "cylinder":
+            return mm.cylinder_jacobians(pose, mean, lm.radius_m, o)
+        return mm.point_jacobians(pose, mean, o)
+
+    def _inverse(self, kind, radius_m, pose, z):
+        o = self.offset_m
         if kind == "plane":
-            return (lambda p, l: mm.wall_h(p, l, o), lambda p, l: mm.wall_jacobians(p, l, o),
-                    lambda p, z: mm.wall_inverse(p, z, o))
+            return mm.wall_inverse(pose, z, o)
         if kind == "cylinder":
-            return (lambda p, c: mm.cylinder_h(p, c, rad, o), lambda p, c: mm.cylinder_jacobians(p, c, rad, o),
-                    lambda p, z: mm.cylinder_inverse(p, z, rad, o))
-        return (lambda p, q: mm.point_h(p, q, o), lambda p, q: mm.point_jacobians(p, q, o),
-                lambda p, z: mm.point_inverse(p, z, o))
-
-    def _h(self, kind, pose, lm):
-        return self._models[kind][0](pose, lm)
-
-    def _jac(self, kind, pose, lm):
-        return self._models[kind][1](pose, lm)
-
-    def _inverse(self, kind, pose, z):
-        return self._models[kind][2](pose, z)
+            return mm.cylinder_inverse(pose, z, radius_m, o)
+        return mm.point_inverse(pose, z, o)
 
     # -- updates ------------------------------------------------------------------------------
     def update(self, observations: list[Observation]) -> list[int | None]:
@@ -221,8 +232,8 @@ class Mapper:
     def _innovation(self, lm: _Landmark, z: np.ndarray, r: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         pose = self.pose
         mean, _ = self._mean_cov(lm)
-        hx, hl = self._jac(lm.type, pose, mean)
-        nu = z - self._h(lm.type, pose, mean)
+        hx, hl = self._jac(lm, pose, mean)
+        nu = z - self._h(lm, pose, mean)
         nu[1] = wrap(nu[1])
         if self.mode == "slam":
             s_ = lm.slot
@@ -246,11 +257,17 @@ class Mapper:
             self._correct(best, z, r)
             self.nis.append(best_d2)
             best.sightings += 1
+            if best.log_posterior is not None and obs.posterior is not None:
+                best.log_posterior += np.log(np.clip(np.asarray(obs.posterior, float), 1e-12, 1.0))
             return best.id
         if best is not None and best_d2 <= self.new_gate:
             self.unused += 1           # too close to a landmark to be new, too far to be it
             return None
-        return self._add(obs.type, z, r)
+        radius = self.radius_m if obs.radius_m is None else float(obs.radius_m)
+        lm_id = self._add(obs.type, radius, z, r)
+        if obs.posterior is not None:
+            self.landmarks[lm_id].log_posterior = np.log(np.clip(np.asarray(obs.posterior, float), 1e-12, 1.0))
+        return lm_id
 
     def _correct(self, lm: _Landmark, z: np.ndarray, r: np.ndarray) -> None:
         kind = lm.type
@@ -260,13 +277,13 @@ class Mapper:
             s = lm.slot
 
             def jac(x):
-                hx, hl = self._jac(kind, x[:3, 0], x[s:s + 2, 0])
+                hx, hl = self._jac(lm, x[:3, 0], x[s:s + 2, 0])
                 h = np.zeros((2, n))
                 h[:, :3], h[:, s:s + 2] = hx, hl
                 return h
 
             def hfun(x):
-                return self._h(kind, x[:3, 0], x[s:s + 2, 0]).reshape(2, 1)
+                return self._h(lm, x[:3, 0], x[s:s + 2, 0]).reshape(2, 1)
 
             f.update(z.reshape(2, 1), jac, hfun, R=r, residual=_residual)
             f.x[2, 0] = wrap(f.x[2, 0])
@@ -277,12 +294,12 @@ class Mapper:
             f = lm.ekf
 
             def jac(x):
-                return self._jac(kind, pose, x[:, 0])[1]
+                return self._jac(lm, pose, x[:, 0])[1]
 
             def hfun(x):
-                return self._h(kind, pose, x[:, 0]).reshape(2, 1)
+                return self._h(lm, pose, x[:, 0]).reshape(2, 1)
 
-            hx = self._jac(kind, pose, f.x[:, 0])[0]
+            hx = self._jac(lm, pose, f.x[:, 0])[0]
             f.update(z.reshape(2, 1), jac, hfun, R=r + hx @ pcov @ hx.T, residual=_residual)
             if kind == "plane":
                 f.x[1, 0] = wrap(f.x[1, 0])
@@ -298,9 +315,9 @@ class Mapper:
         mean, _ = self._mean_cov(lm)
         return float(-foot[0] * math.sin(mean[1]) + foot[1] * math.cos(mean[1]))
 
-    def _add(self, kind: str, z: np.ndarray, r: np.ndarray) -> int:
+    def _add(self, kind: str, radius_m: float, z: np.ndarray, r: np.ndarray) -> int:
         pose = self.pose
-        mean, gx, gz = self._inverse(kind, pose, z)
+        mean, gx, gz = self._inverse(kind, radius_m, pose, z)
         lm_id = len(self.landmarks)
         if self.mode == "slam":
             f = self.ekf
@@ -320,12 +337,12 @@ class Mapper:
             f.F = np.eye(n + 2)
             f.Q = np.zeros((n + 2, n + 2))
             f.dim_x = n + 2
-            lm = _Landmark(lm_id, kind, n)
+            lm = _Landmark(lm_id, kind, n, radius_m=radius_m if kind == "cylinder" else 0.0)
         else:
             f = ExtendedKalmanFilter(dim_x=2, dim_z=2)
             f.x = mean.reshape(2, 1)
             f.P = gx @ self._pose_cov @ gx.T + gz @ r @ gz.T
-            lm = _Landmark(lm_id, kind, -1, ekf=f)
+            lm = _Landmark(lm_id, kind, -1, ekf=f, radius_m=radius_m if kind == "cylinder" else 0.0)
         self.landmarks.append(lm)
         if kind == "plane":
             lm.extent.append(self._along(lm, z))
@@ -340,5 +357,9 @@ class Mapper:
                 continue
             mean, cov = self._mean_cov(lm)
             extent = (min(lm.extent), max(lm.extent)) if lm.extent else None
-            out.append(LandmarkEstimate(lm.id, lm.type, mean, cov, lm.sightings, ok, extent))
+            post = None
+            if lm.log_posterior is not None:
+                q = np.exp(lm.log_posterior - lm.log_posterior.max())
+                post = q / q.sum()
+            out.append(LandmarkEstimate(lm.id, lm.type, mean, cov, lm.sightings, ok, extent, lm.radius_m, post))
         return out

@@ -126,8 +126,8 @@ def test_culling_never_changes_a_hit():
 
 
 def test_room_world_from_yaml_and_a_scan_of_its_nearest_wall(tmp_path):
-    """configs/room.yaml loads; from the room's middle, facing +y, the wall 1.5 m away returns
-    its normal, and no ray leaves the closed room."""
+    """configs/room.yaml loads; from the room's middle, facing +y, the steel cabinet 2 mm in
+    front of the wall 1.5 m away returns its normal, and no ray leaves the closed room."""
     from irmap_robot.config import ConfigError, default_config_path
     from irmap_robot.world import load_world
 
@@ -136,8 +136,8 @@ def test_room_world_from_yaml_and_a_scan_of_its_nearest_wall(tmp_path):
     hits = world.cast(np.tile([[1.8, 1.5]], (720, 1)), np.radians(np.arange(720) * 0.5))
     assert np.isfinite(hits.distance_m).all()
     up = world.cast(np.array([[1.8, 1.5]]), np.array([math.pi / 2]))
-    assert up.distance_m[0] == pytest.approx(1.5) and up.cos_incidence[0] == pytest.approx(1.0)
+    assert up.distance_m[0] == pytest.approx(1.498) and up.cos_incidence[0] == pytest.approx(1.0)
     bad = tmp_path / "room.yaml"
-    bad.write_text(default_config_path("room.yaml").read_text().replace("radius_cm: 4.8", "radius_cm: -4.8", 1))
+    bad.write_text(default_config_path("room.yaml").read_text().replace("radius_cm: 4.8, material", "radius_cm: -4.8, material", 1))
     with pytest.raises(ConfigError, match=r"world\.cylinders\[0\]\.radius_cm"):
         load_world(bad)

@@ -1,0 +1,230 @@
+"""From a wide scan to detections: segmentation, a template fit per return, corners from walls.
+
+A room is made of several materials, and a painted wall (Lambertian) returns a far broader
+hump than the papers' varnished wood, so the detector holds one reference library per
+*surface variant* (a material, and for cylinders a radius), each made the papers' way: one
+scan per type and range. For every return of a scan (:mod:`irmap.segmentation`) it fits
+each variant's plane, edge and cylinder references to the return's own positions (the rest
+of the window is masked, so a neighbour's hump does not count), the irmap ``best`` method
+of :mod:`irmap.classify.best`. The best type over all variants wins; the softmax of the fit
+costs, with the temperature learned on the references, is the posterior over types.
+
+A corner in a room is where two walls meet: its return is the two walls' humps with the
+valley between them staying well above the noise floor (paper B's corner is exactly such a
+double hump). So two touching plane returns whose normals are 90° apart and whose lines
+meet in front of the table, in the direction of their valley, give a corner detection at
+the lines' intersection, its covariance propagated from the two walls'.
+
+Frames: table angles and azimuths counter-clockwise from the robot's heading; ranges from
+the table's axis with the papers' conventions (plane: perpendicular, corner: vertex, edge:
+apex, cylinder: nearest surface).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from irmap_robot.angles import difference, wrap
+from irmap_robot.sensor import SensorConfig
+from irmap_robot.world import TARGET_TYPES, TargetSet
+
+from .classify.best import TemplateFit
+from .classify.calibration import Calibration, calibrate, _log_softmax
+from .dataset import ScanSet
+from .detection import UNDECIDED, Detection
+from .protocol import Grid, Lab, ProtocolConfig
+from .references import ReferenceLibrary
+from .segmentation import Return, returns
+
+__all__ = ["Variant", "Detector", "variant_references", "RoomDetection"]
+
+_SINGLE_TYPES = ("plane", "edge", "cylinder")
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A surface the references are made of: a material name and a cylinder radius."""
+
+    material: str
+    cylinder_radius_m: float
+
+    @property
+    def name(self) -> str:
+        return f"{self.material}/r{self.cylinder_radius_m * 100:g}cm"
+
+
+@dataclass(frozen=True)
+class RoomDetection(Detection):
+    """A :class:`~irmap.detection.Detection` with what the room detector adds: the surface
+    variant that fitted best (None for a corner) and its cylinder radius."""
+
+    variant: str | None = None
+    radius_m: float = 0.0
+    fit_rms_v: float = 0.0
+    peak_v: float = 0.0
+
+
+def variant_references(sensor: SensorConfig, targets: TargetSet, protocol: ProtocolConfig, variant: Variant,
+                       window: Grid, n_sensors: int, seed: int) -> ScanSet:
+    """Reference scans of the four types made of ``variant``, on the table angles ``window``."""
+    if variant.material not in targets.materials:
+        raise KeyError(variant.material)
+    m = targets.materials[variant.material]
+    t = dataclasses.replace(targets, material={k: m for k in TARGET_TYPES},
+                            cylinder_radius_m=variant.cylinder_radius_m)
+    p = dataclasses.replace(protocol, grid_single=window, grid_dual=window)
+    return Lab(sensor, t, p).references(n_sensors, seed)
+
+
+class Detector:
+    """Scan in, detections out.
+
+    Parameters
+    ----------
+    libraries : variant -> reference library (all on one grid, centred on 0, of the scans' step)
+    floor_v : a reading below this is nothing; prominence_v : the smallest hump
+    max_parallax_rad : the largest lag between the sensors of a pair (closest target)
+    min_peak_v : a return whose peak is lower is too faint to localise: undecided
+    rms_v, rms_fraction : a fit whose residual RMS exceeds ``rms_v + rms_fraction * peak`` is
+        undecided (it explains the return no better than a neighbour or a mixed surface would)
+    """
+
+    def __init__(self, libraries: dict[Variant, ReferenceLibrary], floor_v: float, prominence_v: float,
+                 max_parallax_rad: float, min_peak_v: float = 0.5, rms_v: float = 0.03, rms_fraction: float = 0.01):
+        self.libraries = libraries
+        self.method = TemplateFit()
+        self.calibrations: dict[Variant, Calibration] = {v: calibrate(self.method, lib) for v, lib in libraries.items()}
+        first = next(iter(libraries.values()))
+        self.window_rad = first.angles_rad
+        self.floor_v = floor_v
+        self.prominence_v = prominence_v
+        self.max_parallax_rad = max_parallax_rad
+        self.min_peak_v = min_peak_v
+        self.rms_v = rms_v
+        self.rms_fraction = rms_fraction
+
+    def detect(self, angles_rad: np.ndarray, scan_v: np.ndarray, circular: bool) -> list[RoomDetection]:
+        """Detections of one scan ``(s, p)`` on the evenly spaced table angles ``(p,)``."""
+        scan_v = np.asarray(scan_v, dtype=float)
+        if not np.all(np.isfinite(scan_v)):
+            raise ValueError("the scan holds NaN or infinite readings")
+        step = float(angles_rad[1] - angles_rad[0])
+        rets = returns(scan_v, step, self.floor_v, self.prominence_v, self.max_parallax_rad, circular)
+        singles = [self._fit(angles_rad, scan_v, r, circular) for r in rets]
+        out = [d for d in singles if d is not None]
+        out += self._corners(angles_rad, scan_v, rets, singles, circular)
+        return out
+
+    # -- one return ---------------------------------------------------------------------
+    def _window(self, angles_rad, scan_v, ret: Return, circular):
+        p = scan_v.shape[1]
+        half = (self.window_rad.size - 1) // 2
+        idx = ret.centre + np.arange(-half, half + 1)
+        inside = (idx >= 0) & (idx < p)
+        if circular:
+            idx, inside = idx % p, np.ones_like(inside)
+        idx = np.clip(idx, 0, p - 1)
+        mask = ret.mask[:, idx] & inside[None, :]
+        return np.where(mask, scan_v[:, idx], 0.0), mask, float(angles_rad[ret.centre])
+
+    def _fit(self, angles_rad, scan_v, ret: Return, circular) -> RoomDetection | None:
+        sub, mask, centre = self._window(angles_rad, scan_v, ret, circular)
+        found = self._best(sub, mask, _SINGLE_TYPES)
+        peak = float(sub.max())
+        limit = self.rms_v + self.rms_fraction * peak
+        if found is not None and found[0] > limit:
+            # a wall cut short by its ends (a pillar's face) has cliffs no reference has:
+            # fit a plane to its core alone
+            core = mask & (sub >= 0.6 * sub.max(axis=1, keepdims=True))
+            found = min(found, self._best(sub, core, ("plane",)) or found, key=lambda f: f[0])
+        if found is None:
+            return None
+        rms, k, range_m, az, variant, per_type = found
+        azimuth = wrap(centre + az)
+        farthest = float(self.libraries[variant][TARGET_TYPES[k]].range_m.max())
+        if rms > limit or peak < self.min_peak_v or range_m > farthest:
+            return RoomDetection(UNDECIDED, math.nan, azimuth, np.full(4, 0.25), np.diag([np.inf, np.inf]),
+                                 variant.name, 0.0)
+        cal = self.calibrations[variant]
+        scores = -per_type / max(float(per_type[k]), 1e-12)
+        post = np.exp(_log_softmax(cal.beta * scores))
+        cov = np.diag([cal.range_var_m2[k], cal.azimuth_var_rad2[k]])
+        kind = TARGET_TYPES[k]
+        return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
+                             variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
+
+    def _best(self, sub, mask, types):
+        """The best fit over every variant: (residual RMS over the mask, type index, range,
+        azimuth in the window, variant, per-type costs (4,)), or None."""
+        best, per_type = None, np.full(4, np.inf)
+        n = max(int(mask.sum()), 1)
+        for variant, lib in self.libraries.items():
+            costs, ranges, azimuths, _ = self.method.fit(lib, self.window_rad, sub, mask=mask, types=types)
+            per_type = np.minimum(per_type, costs)
+            k = int(np.argmin(costs))
+            if np.isfinite(costs[k]) and (best is None or costs[k] < best[0]):
+                best = (float(costs[k]), k, float(ranges[k]), float(azimuths[k]), variant)
+        if best is None:
+            return None
+        cost, k, r, az, variant = best
+        rms = math.sqrt(cost / mask.size)        # fit costs are scaled to the whole window
+        return rms, k, r, az, variant, per_type
+
+    # -- corners: two touching walls ----------------------------------------------------------
+    def _corners(self, angles_rad, scan_v, rets, singles, circular) -> list[RoomDetection]:
+        out = []
+        n = len(rets)
+        for i in range(n):
+            j = (i + 1) % n
+            if j == i or (not circular and j == 0):
+                continue
+            a, b = singles[i], singles[j]
+            if a is None or b is None or a.type != "plane" or b.type != "plane":
+                continue
+            ra, rb = rets[i], rets[j]
+            if not all(h is not None and h.hi_valley for h in ra.humps) or \
+               not all(h is not None and h.lo_valley for h in rb.humps):
+                continue
+            corner = _intersection(a, b)
+            if corner is None:
+                continue
+            valley = float(np.mean([angles_rad[h.hi] for h in ra.humps]))
+            if abs(difference(corner[1], valley)) > math.radians(10.0):
+                continue
+            r, az, cov = corner
+            post = a.posterior[0] * b.posterior[0]
+            out.append(RoomDetection("corner", r, az, np.array([1.0 - post, post, 0.0, 0.0]), cov, None, 0.0))
+        return out
+
+
+def _intersection(a: Detection, b: Detection):
+    """The point where the walls of plane detections a and b meet, as (range, azimuth,
+    covariance (2, 2)), when their normals are 90 ± 10° apart; else None."""
+    za = np.array([a.range_m, a.azimuth_rad])
+    zb = np.array([b.range_m, b.azimuth_rad])
+    if abs(abs(difference(za[1], zb[1])) - math.pi / 2) > math.radians(10.0):
+        return None
+
+    def point(z):
+        n1 = np.array([math.cos(z[1]), math.sin(z[1])])
+        n2 = np.array([math.cos(z[3]), math.sin(z[3])])
+        return np.linalg.solve(np.stack([n1, n2]), np.array([z[0], z[2]]))
+
+    z = np.array([za[0], za[1], zb[0], zb[1]])
+    q = point(z)
+    jac = np.empty((2, 4))
+    for k in range(4):
+        dz = np.zeros(4)
+        dz[k] = 1e-6
+        jac[:, k] = (point(z + dz) - point(z - dz)) / 2e-6
+    big = np.zeros((4, 4))
+    big[:2, :2], big[2:, 2:] = a.covariance, b.covariance
+    cov_xy = jac @ big @ jac.T
+    r = float(np.hypot(*q))
+    az = math.atan2(q[1], q[0])
+    polar = np.array([[q[0] / r, q[1] / r], [-q[1] / r ** 2, q[0] / r ** 2]])
+    return r, az, polar @ cov_xy @ polar.T

@@ -1,0 +1,160 @@
+"""A session's map against the ground truth: recall, precision, types, errors.
+
+- A true feature is *within reach* when at least ``min_sightings`` of the session's true
+  table poses see it in range and in line of sight: a wall when the foot of its normal lies
+  on one of its segments no farther than the plane references reach; a corner, an edge or
+  a cylinder when it is no farther than its type's references reach.
+- A confirmed wall landmark matches the true wall nearest to it within 5 cm and 5°; a
+  point landmark (corner, edge, cylinder) the true point nearest to it within 5 cm. A true
+  feature matched twice counts once: the second landmark is a duplicate, a false positive,
+  as is a landmark that matches nothing (a phantom).
+- recall: matched features within reach / features within reach; precision: matching
+  landmarks / confirmed landmarks; type accuracy: matches of the right (fused) type.
+- Errors of matched landmarks: point RMS (cm), wall rho and phi mean absolute errors; and
+  the same for single detections, placed with the true pose, for comparison with fusion.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from irmap_robot.angles import wrap
+from irmap_robot.world import TARGET_TYPES, World
+
+from .mapper import LandmarkEstimate
+from .measurement import sensor_position
+from .truth import Truth, TrueWall
+
+__all__ = ["evaluate", "in_reach", "wall_error"]
+
+_MATCH_M = 0.05
+_MATCH_PHI_RAD = math.radians(5.0)
+
+
+def wall_error(rho: float, phi: float, wall: TrueWall) -> tuple[float, float]:
+    """(|d rho| m, |d phi| rad) between a line and a true wall, taking (rho, phi) and
+    (-rho, phi + pi) as the same line."""
+    best = (math.inf, math.inf)
+    for r, p in ((rho, phi), (-rho, phi + math.pi)):
+        dp = abs(wrap(p - wall.phi_rad))
+        if dp < best[1] or (dp == best[1] and abs(r - wall.rho_m) < best[0]):
+            best = (abs(r - wall.rho_m), dp)
+    return best
+
+
+def _visible(world: World, origin, target, slack_m: float = 0.01) -> bool:
+    d = np.asarray(target) - origin
+    dist = float(np.hypot(*d))
+    hit = world.cast(np.asarray(origin)[None, :], np.array([math.atan2(d[1], d[0])]))
+    return bool(hit.distance_m[0] >= dist - slack_m)
+
+
+def in_reach(truth: Truth, world: World, table_poses: np.ndarray, reach_m: dict, min_sightings: int) -> dict:
+    """Which true features are within reach: {("wall", i) | ("point", i): bool}."""
+    counts: dict = {}
+    for pose in table_poses:
+        o = np.asarray(pose[:2], float)
+        for i, w in enumerate(truth.walls):
+            n = np.array([math.cos(w.phi_rad), math.sin(w.phi_rad)])
+            dist = w.rho_m - o @ n
+            foot = o + dist * n
+            if abs(dist) > reach_m["plane"]:
+                continue
+            on = any(np.dot(foot - a, b - a) >= 0 and np.dot(foot - b, a - b) >= 0 for a, b in w.segments)
+            if on and _visible(world, o, foot):
+                counts[("wall", i)] = counts.get(("wall", i), 0) + 1
+        for i, p in enumerate(truth.points):
+            d = p.position_m - o
+            dist = float(np.hypot(*d)) - p.radius_m
+            if dist > reach_m[p.type]:
+                continue
+            target = o + d * (dist / max(dist + p.radius_m, 1e-9))
+            if _visible(world, o, target):
+                counts[("point", i)] = counts.get(("point", i), 0) + 1
+    keys = [("wall", i) for i in range(len(truth.walls))] + [("point", i) for i in range(len(truth.points))]
+    return {k: counts.get(k, 0) >= min_sightings for k in keys}
+
+
+def _fused_type(lm: LandmarkEstimate) -> str:
+    if lm.type_posterior is None or lm.type == "point":
+        return lm.type
+    if lm.type == "plane":
+        return "plane"
+    # a point landmark's type among the point types its detections voted for
+    p = np.asarray(lm.type_posterior, float).copy()
+    p[TARGET_TYPES.index("plane")] = 0.0
+    return TARGET_TYPES[int(np.argmax(p))] if p.sum() > 0 else lm.type
+
+
+def evaluate(landmarks: list[LandmarkEstimate], truth: Truth, reach: dict, final_pose=None, true_final_pose=None,
+             single: list | None = None) -> dict:
+    """The metrics of a map (confirmed landmarks). ``reach`` from :func:`in_reach`;
+    ``single``: (type, world position (2,) or (rho, phi)) of single detections placed with
+    the true pose, for the single-scan errors."""
+    confirmed = [lm for lm in landmarks if lm.confirmed]
+    matched: dict = {}
+    tp, point_err, rho_err, phi_err, right_type = 0, [], [], [], 0
+    for lm in confirmed:
+        key, err = None, None
+        if lm.type == "plane":
+            best = min(((wall_error(lm.mean[0], lm.mean[1], w), i) for i, w in enumerate(truth.walls)),
+                       key=lambda e: e[0][0] + e[0][1], default=None)
+            if best and best[0][0] <= _MATCH_M and best[0][1] <= _MATCH_PHI_RAD:
+                key, err = ("wall", best[1]), best[0]
+        else:
+            best = min(((float(np.hypot(*(lm.mean - p.position_m))), i) for i, p in enumerate(truth.points)),
+                       default=None)
+            if best and best[0] <= _MATCH_M:
+                key, err = ("point", best[1]), best[0]
+        if key is None or key in matched:
+            continue
+        matched[key] = lm
+        tp += 1
+        true_type = "plane" if key[0] == "wall" else truth.points[key[1]].type
+        right_type += _fused_type(lm) == true_type
+        if key[0] == "wall":
+            rho_err.append(err[0])
+            phi_err.append(err[1])
+        else:
+            point_err.append(err)
+    wanted = [k for k, ok in reach.items() if ok]
+    out = {
+        "features_in_reach": len(wanted),
+        "landmarks": len(confirmed),
+        "recall": (sum(k in matched for k in wanted) / len(wanted)) if wanted else 1.0,
+        "precision": (tp / len(confirmed)) if confirmed else 1.0,
+        "type_accuracy": (right_type / tp) if tp else 1.0,
+        "point_rmse_cm": _rms(point_err) * 100,
+        "wall_rho_mae_cm": _mean(rho_err) * 100,
+        "wall_phi_mae_deg": math.degrees(_mean(phi_err)),
+        "missed": sorted(f"{k[0]} {k[1]}" for k in wanted if k not in matched),
+    }
+    if final_pose is not None and true_final_pose is not None:
+        out["final_pose_error_cm"] = float(np.hypot(*(np.asarray(final_pose[:2]) - true_final_pose[:2]))) * 100
+        out["final_heading_error_deg"] = abs(math.degrees(wrap(final_pose[2] - true_final_pose[2])))
+    if single is not None:
+        sp, sr, sphi = [], [], []
+        for kind, value in single:
+            if kind == "plane":
+                e = min((wall_error(value[0], value[1], w) for w in truth.walls), key=lambda e: e[0] + e[1])
+                if e[0] <= _MATCH_M and e[1] <= _MATCH_PHI_RAD:
+                    sr.append(e[0])
+                    sphi.append(e[1])
+            elif kind in TARGET_TYPES:
+                e = min((float(np.hypot(*(value - p.position_m))) for p in truth.points), default=math.inf)
+                if e <= _MATCH_M:
+                    sp.append(e)
+        out["single_point_rmse_cm"] = _rms(sp) * 100
+        out["single_wall_rho_mae_cm"] = _mean(sr) * 100
+        out["single_wall_phi_mae_deg"] = math.degrees(_mean(sphi))
+    return out
+
+
+def _rms(v) -> float:
+    return float(math.sqrt(np.mean(np.square(v)))) if len(v) else 0.0
+
+
+def _mean(v) -> float:
+    return float(np.mean(v)) if len(v) else 0.0
