@@ -1,0 +1,270 @@
+"""The Rerun session view and the map picture: log synthetic steps, read the .rrd back with
+rerun's own reader, and check entities, rows, static vs temporal data and values."""
+
+import math
+
+import numpy as np
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from irmap.drawing import k_sigma
+from irmap.mapper import LandmarkEstimate
+from irmap.session import MappedDetection, Step
+from irmap.truth import TruePoint, TrueWall, Truth
+from irmap.viewer import ENTITIES, LANDMARK_SERIES, NEES_BOUND_95, SessionView, open_recording, session_blueprint
+from irmap_robot.simulator import ScanReading
+
+OFFSET = (0.05, 0.01)
+P = 1200                                       # table positions per scan
+COV = np.array([[4e-4, 1e-4], [1e-4, 9e-4]])
+
+
+def landmarks(k):
+    """The map after step k: a wall growing along its line, four point landmarks, one tentative."""
+    return [LandmarkEstimate(0, "plane", np.array([2.0, 0.0]), np.diag([1e-4, 1e-4]), 3 + k, True, (-0.5, 0.4 + 0.1 * k)),
+            LandmarkEstimate(1, "corner", np.array([2.0, 1.5 + 0.01 * k]), COV, 5, True),
+            LandmarkEstimate(2, "edge", np.array([0.8, 0.6]), COV, 4, True),
+            LandmarkEstimate(3, "cylinder", np.array([0.9, -0.7]), COV, 6, True),
+            LandmarkEstimate(4, "point", np.array([-1.0, 0.3]), COV * 4, 1, False)][: 3 + k]
+
+
+def make_step(k, nees=True):
+    angles = np.radians(np.linspace(-180.0, 180.0, P, endpoint=False))
+    inten = np.stack([5.0 * np.exp(-(angles - 0.3) ** 2 / 0.02), 4.0 * np.exp(-(angles - 0.32) ** 2 / 0.02)])
+    pose = np.array([0.1 * k, 0.05 * k, 0.2 * k])
+    dets = [MappedDetection("corner", 1.2, 0.3, np.diag([1e-5, 1e-4]), np.array([0, 1, 0, 0.0]), 1,
+                            np.array([1.1, 0.4 + k])),
+            MappedDetection("plane", 1.9, -0.1, np.diag([1e-5, 1e-4]), np.array([1, 0, 0, 0.0]), 0,
+                            np.array([2.0, 0.2]))][: 1 + k % 2]
+    return Step(index=k, time_s=1.5 * k, odometry=np.array([0.1, 0.0, 0.2]), pose=pose,
+                pose_covariance=np.diag([1e-4 * (k + 1), 4e-4 * (k + 1), 1e-4]), true_pose=pose + 0.01,
+                scan=ScanReading(angles, inten, np.full_like(inten, 0.01)), detections=dets,
+                landmarks=landmarks(k), nis=[1.0 + k, 2.5] if k else [], nees=(0.5 + k) if nees and k != 1 else None)
+
+
+TRUTH = Truth(walls=(TrueWall(2.0, 0.0, ((np.array([2.0, -1.5]), np.array([2.0, 1.5])),)),
+                     TrueWall(1.5, math.pi / 2, ((np.array([2.0, 1.5]), np.array([-2.0, 1.5])),))),
+              points=(TruePoint("corner", np.array([2.0, 1.5])), TruePoint("edge", np.array([0.8, 0.6])),
+                      TruePoint("cylinder", np.array([0.9, -0.7]), 0.048)))
+N_STEPS = 3
+
+
+def read(path):
+    """{entity: [(static, {timeline: values}, {column: values})]} of every chunk of a .rrd."""
+    out = {}
+    for ch in RrdReader(path).stream().to_chunks():
+        rb = ch.to_record_batch()
+        cols = {n: rb.column(n).to_pylist() for n in rb.schema.names if ":" in n}
+        times = {n: rb.column(n).to_pylist() for n in ch.timeline_names} if not ch.is_static else {}
+        out.setdefault(ch.entity_path, []).append((ch.is_static, times, cols))
+    return out
+
+
+def rows(data, entity, column):
+    """Temporal rows of one column of one entity, ordered by the pose timeline."""
+    got = []
+    for static, times, cols in data["/" + entity]:
+        if not static and column in cols:
+            got += zip(times["pose"], cols[column])
+    return [v for _, v in sorted(got, key=lambda r: r[0])]
+
+
+def static_value(data, entity, column):
+    vals = [cols[column] for static, _, cols in data["/" + entity] if static and column in cols]
+    assert len(vals) == 1, f"{entity} {column}: {len(vals)} static chunks"
+    return vals[0][0]
+
+
+@pytest.fixture(scope="module")
+def rrd(tmp_path_factory):
+    path = tmp_path_factory.mktemp("viewer") / "session.rrd"
+    rec = open_recording("irmap-test", recording_id="viewer-test", save=path)
+    rr.set_log_time_enabled(False, recording=rec)
+    view = SessionView(rec, OFFSET, flush_every=2)
+    view.log_truth(TRUTH)
+    for k in range(N_STEPS):
+        view.log_step(make_step(k))
+    rec.disconnect()
+    return path
+
+
+PER_STEP = ["path", "pose", "pose_covariance", "true_path", "true_pose", "walls", "points", "cylinders",
+            "covariance", "detections", "rays", "intensity", "scan_detections", "landmark_counts"]
+STATIC_ONLY = ["world", "scan", "truth_walls", "truth_points", "truth_cylinders", "scan_axes"]
+
+
+def test_entities_rows_and_static_vs_temporal(rrd):
+    data = read(rrd)
+    assert set(data) - {"/__properties"} == {"/" + p for p in ENTITIES.values()}
+    for name in PER_STEP:
+        chunks = data["/" + ENTITIES[name]]
+        temporal = sum(len(next(iter(t.values()))) for s, t, _ in chunks if not s)
+        assert temporal == N_STEPS, name
+    for name in STATIC_ONLY:
+        assert all(s for s, _, _ in data["/" + ENTITIES[name]]), name
+    # the series' names and colours are static, their values temporal; NIS only when there were
+    # associations (steps 1, 2), NEES only when known (steps 0, 2)
+    for name in ("landmark_counts", "nis", "nees"):
+        assert static_value(data, ENTITIES[name], "SeriesLines:names")
+    assert len(rows(data, ENTITIES["nis"], "Scalars:scalars")) == 2
+    assert len(rows(data, ENTITIES["nees"], "Scalars:scalars")) == 2
+
+
+def test_timelines_are_the_step_index_and_session_time(rrd):
+    data = read(rrd)
+    pose, session = [], []
+    for static, t, _ in data["/" + ENTITIES["pose"]]:
+        pose += t["pose"]
+        session += [v.total_seconds() for v in t["session_time"]]
+    assert sorted(pose) == list(range(N_STEPS))
+    assert sorted(session) == pytest.approx([1.5 * k for k in range(N_STEPS)])
+
+
+def test_y_flip_is_a_transform_and_the_data_stay_in_world_coordinates(rrd):
+    data = read(rrd)
+    assert static_value(data, "world", "Transform3D:scale") == [[1.0, -1.0, 1.0]]
+    assert static_value(data, "scan", "Transform3D:scale") == [[1.0, -1.0, 1.0]]
+    walls = np.array(static_value(data, ENTITIES["truth_walls"], "LineStrips2D:strips"))
+    assert walls[1].tolist() == [[2.0, 1.5], [-2.0, 1.5]]           # the wall at y = +1.5 m, not -1.5
+    arrow = np.array(rows(data, ENTITIES["pose"], "Arrows2D:vectors")[2][0])
+    assert math.atan2(arrow[1], arrow[0]) == pytest.approx(0.4, abs=1e-6)   # heading CCW, unflipped
+
+
+def test_landmarks_are_drawn_at_their_means_with_95_percent_ellipses(rrd):
+    data = read(rrd)
+    for k in range(N_STEPS):
+        lms = [lm for lm in landmarks(k) if lm.type != "plane"]
+        got = np.array(rows(data, ENTITIES["points"], "Points2D:positions")[k])
+        np.testing.assert_allclose(got, [lm.mean for lm in lms], atol=1e-6)
+        labels = rows(data, ENTITIES["points"], "Points2D:labels")[k]
+        assert labels == [f"{lm.type} {lm.id}" for lm in lms]
+        ellipses = rows(data, ENTITIES["covariance"], "LineStrips2D:strips")[k]
+        assert len(ellipses) == len(lms)
+        for lm, ring in zip(lms, ellipses):
+            d = np.array(ring) - lm.mean
+            m2 = np.einsum("ni,ij,nj->n", d, np.linalg.inv(lm.covariance), d)
+            np.testing.assert_allclose(m2, k_sigma(0.95) ** 2, rtol=1e-4)
+    # the tentative point landmark (step 2) is translucent, the others opaque
+    alpha = np.array(rows(data, ENTITIES["points"], "Points2D:colors")[2], dtype=np.uint32) & 0xFF
+    assert alpha.tolist() == [255, 255, 255, 110]
+    # cylinders as circles of the configured radius about their means
+    ring = np.array(rows(data, ENTITIES["cylinders"], "LineStrips2D:strips")[1][0])
+    np.testing.assert_allclose(np.hypot(*(ring - [0.9, -0.7]).T), 0.048, rtol=1e-5)
+    assert rows(data, ENTITIES["cylinders"], "LineStrips2D:strips")[0] == []
+
+
+def test_walls_are_segments_of_the_line_over_their_extent(rrd):
+    data = read(rrd)
+    for k in range(N_STEPS):
+        (seg,) = rows(data, ENTITIES["walls"], "LineStrips2D:strips")[k]
+        np.testing.assert_allclose(seg, [[2.0, -0.5], [2.0, 0.4 + 0.1 * k]], atol=1e-6)
+    assert rows(data, ENTITIES["walls"], "LineStrips2D:labels")[0] == ["plane 0"]
+
+
+def test_robot_path_pose_and_covariance(rrd):
+    data = read(rrd)
+    paths = rows(data, ENTITIES["path"], "LineStrips2D:strips")
+    assert [len(p[0]) for p in paths] == [1, 2, 3]
+    np.testing.assert_allclose(paths[2][0], [[0.1 * k, 0.05 * k] for k in range(3)], atol=1e-6)
+    np.testing.assert_allclose(rows(data, ENTITIES["pose"], "Arrows2D:origins")[1], [[0.1, 0.05]], atol=1e-6)
+    np.testing.assert_allclose(rows(data, ENTITIES["true_pose"], "Arrows2D:origins")[1], [[0.11, 0.06]], atol=1e-6)
+    (ring,) = rows(data, ENTITIES["pose_covariance"], "LineStrips2D:strips")[1]
+    d = np.array(ring) - [0.1, 0.05]
+    np.testing.assert_allclose(np.einsum("ni,ij,nj->n", d, np.linalg.inv(np.diag([2e-4, 8e-4])), d),
+                               k_sigma(0.95) ** 2, rtol=1e-4)
+
+
+def test_detections_are_points_with_rays_from_the_table_axis(rrd):
+    data = read(rrd)
+    for k in range(N_STEPS):
+        step = make_step(k)
+        pos = np.array(rows(data, ENTITIES["detections"], "Points2D:positions")[k])
+        np.testing.assert_allclose(pos, [d.position_m for d in step.detections], atol=1e-6)
+        rays = np.array(rows(data, ENTITIES["rays"], "LineStrips2D:strips")[k])
+        x, y, th = step.pose
+        axis = [x + OFFSET[0] * math.cos(th) - OFFSET[1] * math.sin(th),
+                y + OFFSET[0] * math.sin(th) + OFFSET[1] * math.cos(th)]
+        np.testing.assert_allclose(rays[:, 0], [axis] * len(pos), atol=1e-6)
+        np.testing.assert_allclose(rays[:, 1], pos, atol=1e-6)
+    assert rows(data, ENTITIES["detections"], "Points2D:labels")[1] == ["corner", "plane"]
+
+
+def test_scan_view_has_one_line_per_sensor_and_a_marker_per_detection(rrd):
+    data = read(rrd)
+    step = make_step(1)
+    strips = rows(data, ENTITIES["intensity"], "LineStrips2D:strips")
+    assert all(len(s) == 2 and [len(line) for line in s] == [P, P] for s in strips)
+    s = np.array(strips[1])
+    np.testing.assert_allclose(s[:, :, 0], np.broadcast_to(step.scan.table_angle_rad, (2, P)), atol=1e-6)
+    np.testing.assert_allclose(s[:, :, 1], step.scan.intensity_v, atol=1e-6)
+    assert rows(data, ENTITIES["intensity"], "LineStrips2D:labels")[1] == ["left", "right"]
+    marks = np.array(rows(data, ENTITIES["scan_detections"], "LineStrips2D:strips")[1])
+    np.testing.assert_allclose(marks[:, :, 0], [[0.3, 0.3], [-0.1, -0.1]], atol=1e-6)
+    assert (marks[:, 0, 1] == 0).all() and (marks[:, 1, 1] > step.scan.intensity_v.max()).all()
+
+
+def test_time_series_values(rrd):
+    data = read(rrd)
+    counts = rows(data, ENTITIES["landmark_counts"], "Scalars:scalars")
+    assert counts[2] == [1, 1, 1, 1, 1, 5, 4]          # one of each type, five in all, four confirmed
+    assert static_value(data, ENTITIES["landmark_counts"], "SeriesLines:names") == list(LANDMARK_SERIES)
+    nis = rows(data, ENTITIES["nis"], "Scalars:scalars")
+    assert nis[1] == pytest.approx([2.75, 3.0, 5.991464547107979])
+    nees = rows(data, ENTITIES["nees"], "Scalars:scalars")
+    assert nees == [pytest.approx([0.5, NEES_BOUND_95]), pytest.approx([2.5, NEES_BOUND_95])]
+
+
+def test_the_blueprint_travels_in_the_file(rrd):
+    reader = RrdReader(rrd)
+    assert [r.application_id for r in reader.recordings()] == ["irmap-test"]
+    assert len(reader.blueprints()) == 1
+    assert isinstance(session_blueprint(), rr.blueprint.Blueprint)
+
+
+def test_open_recording_needs_exactly_one_kind_of_destination(tmp_path):
+    with pytest.raises(ValueError, match="choose"):
+        open_recording("irmap-test")
+    with pytest.raises(ValueError, match="headless excludes save"):
+        open_recording("irmap-test", headless=True, save=tmp_path / "x.rrd")
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_headless_logs_without_writing_anything(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rec = open_recording("irmap-test", headless=True)
+    view = SessionView(rec, OFFSET, flush_every=1)
+    view.log_truth(TRUTH)
+    for k in range(N_STEPS):
+        view.log_step(make_step(k))
+    rec.disconnect()
+    assert list(tmp_path.iterdir()) == []
+
+
+KILLED = """
+import os, signal, sys
+sys.path.insert(0, {tests!r})
+import rerun as rr
+from test_viewer import OFFSET, make_step
+from irmap.viewer import SessionView, open_recording
+rec = open_recording("irmap-test", save={path!r})
+view = SessionView(rec, OFFSET, flush_every=5)
+for k in range(12):
+    view.log_step(make_step(k % 3))
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_a_killed_session_leaves_the_flushed_steps_readable(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    path = tmp_path / "killed.rrd"
+    code = KILLED.format(tests=str(Path(__file__).parent), path=str(path))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == -9, proc.stderr
+    with pytest.warns(Warning, match="no footer"):           # it really was killed before closing
+        chunks = RrdReader(path).stream().to_chunks()
+    got = sum(ch.num_rows for ch in chunks if ch.entity_path == "/" + ENTITIES["pose"])
+    assert got >= 10                                   # flushed after steps 5 and 10
