@@ -1,7 +1,8 @@
-"""Pictures of simulated scans: the analogues of paper A's Figures 3-7 and paper B's Figure 3.
+"""Pictures: simulated scans (the analogues of paper A's Figures 3-7 and paper B's Figure 3)
+and a feature map (:func:`map_png`).
 
-Every function takes datasets or a :class:`~irmap.protocol.Lab` and writes PNG files; none of
-them feeds anything back into the simulation.
+Every function takes datasets, a :class:`~irmap.protocol.Lab` or a map and writes PNG files;
+none of them feeds anything back into the simulation or the mapping.
 """
 
 from __future__ import annotations
@@ -14,9 +15,12 @@ import numpy as np
 from irmap_robot.world import TARGET_TYPES
 
 from .dataset import ScanSet
+from .drawing import (PATH_COLOR, TRUE_PATH_COLOR, TRUTH_COLOR, TYPE_COLORS, circles_m, ellipses_m, k_sigma,
+                      wall_segments_m)
 from .features import central_reading
+from .mapper import LANDMARK_TYPES, LandmarkEstimate
 
-__all__ = ["draw_paper_a_figures", "draw_dual_figure", "FIGURE_FILES"]
+__all__ = ["draw_paper_a_figures", "draw_dual_figure", "map_png", "FIGURE_FILES"]
 
 FIGURE_FILES = {
     "plane": "fig3_plane_scans.png",
@@ -120,6 +124,84 @@ def draw_dual_figure(tests: ScanSet, out_dir: str | Path) -> Path:
                  fontsize=10)
     fig.tight_layout()
     path = out_dir / FIGURE_FILES["dual"]
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _mpl(rgb, alpha=1.0):
+    return (*(c / 255.0 for c in rgb), alpha)
+
+
+def map_png(landmarks: list[LandmarkEstimate], path: str | Path, truth=None, poses=None, *,
+            true_poses=None, cylinder_radius_m: float = 0.048, probability: float = 0.95,
+            title: str | None = None, size_in=(7.0, 6.0), dpi: int = 110) -> Path:
+    """A feature map as a PNG of exactly ``size_in * dpi`` pixels, world frame, metres, y up.
+
+    landmarks : the map (walls as segments over their extent, corners, edges and points as
+    markers by type with their ``probability`` covariance ellipses, cylinders as circles of
+    ``cylinder_radius_m`` with ellipses on their centres; tentative landmarks are faded);
+    truth : a :class:`~irmap.truth.Truth` drawn in grey underneath; poses : (n, 3) the
+    estimated path (x_m, y_m, heading_rad), its last pose as an arrow; true_poses : (n, 3) the
+    true path when known. Returns ``path``.
+    """
+    plt = _pyplot()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=size_in, dpi=dpi)
+    if truth is not None:
+        for i, (a, b) in enumerate(truth.segments()):
+            ax.plot([a[0], b[0]], [a[1], b[1]], color=_mpl(TRUTH_COLOR), lw=3, solid_capstyle="butt", zorder=1,
+                    label=None if i else "truth")
+        pts = [p for p in truth.points if p.type != "cylinder"]
+        if pts:
+            xy = np.array([p.position_m for p in pts])
+            ax.scatter(xy[:, 0], xy[:, 1], s=40, marker="s", facecolors="none", edgecolors=_mpl(TRUTH_COLOR), zorder=1)
+        for p in truth.points:
+            if p.type == "cylinder":
+                ring = circles_m(p.position_m, p.radius_m)[0]
+                ax.fill(ring[:, 0], ring[:, 1], color=_mpl(TRUTH_COLOR, 0.6), lw=0, zorder=1)
+    for label, track, color in (("true path", true_poses, TRUE_PATH_COLOR), ("path", poses, PATH_COLOR)):
+        if track is None or len(track) == 0:
+            continue
+        track = np.asarray(track, dtype=float).reshape(-1, 3)
+        ax.plot(track[:, 0], track[:, 1], color=_mpl(color), lw=1.0, zorder=2, label=label)
+        x, y, th = track[-1]
+        ax.annotate("", xy=(x + 0.15 * math.cos(th), y + 0.15 * math.sin(th)), xytext=(x, y), zorder=5,
+                    arrowprops={"arrowstyle": "-|>", "color": _mpl(color), "lw": 1.2})
+    k = k_sigma(probability)
+    for kind in LANDMARK_TYPES:
+        group = [lm for lm in landmarks if lm.type == kind]
+        if not group:
+            continue
+        alpha = np.where([lm.confirmed for lm in group], 1.0, 0.35)
+        color = TYPE_COLORS[kind]
+        n_label = f"{kind} ({len(group)})"
+        if kind == "plane":
+            segs = wall_segments_m([lm.mean for lm in group], [lm.extent_m for lm in group])
+            for i, (seg, a) in enumerate(zip(segs, alpha)):
+                ax.plot(seg[:, 0], seg[:, 1], color=_mpl(color, a), lw=2.2, zorder=3, label=None if i else n_label)
+            continue
+        mean = np.array([lm.mean for lm in group], dtype=float)
+        rings = ellipses_m(mean, np.array([lm.covariance for lm in group], dtype=float), k)
+        for ring, a in zip(rings, alpha):
+            ax.plot(ring[:, 0], ring[:, 1], color=_mpl(color, a), lw=0.8, zorder=3)
+        if kind == "cylinder":
+            for i, (ring, a) in enumerate(zip(circles_m(mean, cylinder_radius_m), alpha)):
+                ax.plot(ring[:, 0], ring[:, 1], color=_mpl(color, a), lw=1.6, zorder=4, label=None if i else n_label)
+        else:
+            ax.scatter(mean[:, 0], mean[:, 1], s=22, marker={"corner": "v", "edge": "^"}.get(kind, "o"),
+                       color=[_mpl(color, a) for a in alpha], zorder=4, label=n_label)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(alpha=0.3)
+    n_conf = sum(lm.confirmed for lm in landmarks)
+    ax.set_title(title or f"feature map: {len(landmarks)} landmarks ({n_conf} confirmed), "
+                          f"{probability:.0%} ellipses", fontsize=10)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)   # off the map
+    fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
     return path

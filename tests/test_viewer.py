@@ -268,3 +268,42 @@ def test_a_killed_session_leaves_the_flushed_steps_readable(tmp_path):
         chunks = RrdReader(path).stream().to_chunks()
     got = sum(ch.num_rows for ch in chunks if ch.entity_path == "/" + ENTITIES["pose"])
     assert got >= 10                                   # flushed after steps 5 and 10
+
+
+def png_size(path):
+    """(width, height) from a PNG's IHDR chunk."""
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n"
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
+def png_pixels(path):
+    import matplotlib.image
+
+    return matplotlib.image.imread(path)
+
+
+def test_map_png_is_written_at_the_requested_size(tmp_path):
+    from irmap.figures import map_png
+
+    poses = np.array([make_step(k).pose for k in range(N_STEPS)])
+    out = map_png(landmarks(2), tmp_path / "sub" / "map.png", truth=TRUTH, poses=poses, true_poses=poses + 0.01,
+                  size_in=(5.0, 4.0), dpi=100)
+    assert out == tmp_path / "sub" / "map.png"
+    assert out.stat().st_size > 5000
+    assert png_size(out) == (500, 400)
+
+
+def test_map_png_changes_when_a_landmark_moves_and_only_there(tmp_path):
+    from irmap.figures import map_png
+
+    base = landmarks(2)
+    moved = [LandmarkEstimate(lm.id, lm.type, lm.mean + [0.0, -0.5] if lm.id == 1 else lm.mean, lm.covariance,
+                              lm.sightings, lm.confirmed, lm.extent_m) for lm in base]
+    # the truth fixes the axes' limits, so the two pictures share their pixel grid
+    a = png_pixels(map_png(base, tmp_path / "a.png", truth=TRUTH))
+    b = png_pixels(map_png(base, tmp_path / "b.png", truth=TRUTH))
+    c = png_pixels(map_png(moved, tmp_path / "c.png", truth=TRUTH))
+    assert np.array_equal(a, b)                       # deterministic
+    changed = np.any(np.abs(a - c) > 0.05, axis=-1)
+    assert 50 < changed.sum() < 0.05 * changed.size   # the corner's marker and ellipse, not the whole map
