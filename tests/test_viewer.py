@@ -307,3 +307,46 @@ def test_map_png_changes_when_a_landmark_moves_and_only_there(tmp_path):
     assert np.array_equal(a, b)                       # deterministic
     changed = np.any(np.abs(a - c) > 0.05, axis=-1)
     assert 50 < changed.sum() < 0.05 * changed.size   # the corner's marker and ellipse, not the whole map
+
+
+def test_a_mapper_session_is_drawn_as_the_mapper_left_it(tmp_path):
+    """End to end on the mapper's own synthetic stream (as tests/test_mapper.py builds it)."""
+    from test_mapper import OFFSET as M_OFFSET, U_COV, observe, trajectory
+
+    from irmap.export import wall_endpoints
+    from irmap.mapper import Mapper
+
+    rng = np.random.default_rng(3)
+    poses, incs = trajectory(20)
+    m = Mapper("slam", pose=poses[0], pose_covariance=np.diag([1e-8] * 3), offset_m=M_OFFSET)
+    path = tmp_path / "mapper.rrd"
+    rec = open_recording("irmap-test", recording_id="mapper", save=path)
+    rr.set_log_time_enabled(False, recording=rec)
+    view = SessionView(rec, M_OFFSET)
+    angles = np.linspace(-math.pi, math.pi, 90, endpoint=False)
+    with_nis = 0
+    for k, pose in enumerate(poses):
+        if k:
+            m.move(incs[k - 1] + rng.multivariate_normal([0, 0, 0], U_COV), U_COV)
+        n_before = len(m.nis)
+        obs = [o for o, _, _ in observe(pose, rng)]
+        ids = m.update(obs)
+        with_nis += len(m.nis) > n_before
+        dets = [MappedDetection(o.type, o.range_m, o.azimuth_rad, o.covariance, np.full(4, 0.25), i, np.zeros(2))
+                for o, i in zip(obs, ids)]
+        view.log_step(Step(k, float(k), incs[k - 1] if k else np.zeros(3), m.pose, m.pose_covariance, pose,
+                           ScanReading(angles, np.ones((1, 90)), np.zeros((1, 90))), dets,
+                           m.estimates(confirmed_only=False), m.nis[n_before:], None))
+    rec.disconnect()
+    data = read(path)
+    final = m.estimates(confirmed_only=False)
+    pts = [lm for lm in final if lm.type != "plane"]
+    walls = [lm for lm in final if lm.type == "plane"]
+    assert len(pts) >= 3 and len(walls) >= 2
+    np.testing.assert_allclose(rows(data, ENTITIES["points"], "Points2D:positions")[-1], [lm.mean for lm in pts],
+                               atol=1e-5)
+    np.testing.assert_allclose(rows(data, ENTITIES["walls"], "LineStrips2D:strips")[-1],
+                               [wall_endpoints(lm.mean, lm.extent_m) for lm in walls], atol=1e-5)
+    assert rows(data, ENTITIES["landmark_counts"], "Scalars:scalars")[-1][5] == len(final)
+    assert rows(data, ENTITIES["intensity"], "LineStrips2D:labels")[-1] == ["centre"]
+    assert len(rows(data, ENTITIES["nis"], "Scalars:scalars")) == with_nis > 0
