@@ -42,8 +42,8 @@ from .mapper import LANDMARK_TYPES, LandmarkEstimate
 from .session import MappedDetection, Step
 from .truth import Truth
 
-__all__ = ["open_recording", "session_blueprint", "SessionView", "ENTITIES", "TIMELINES",
-           "NIS_BOUND_95", "NEES_BOUND_95"]
+__all__ = ["open_recording", "session_blueprint", "SessionView", "ENTITIES", "TIMELINES", "LANDMARK_SERIES",
+           "NIS_BOUND_95", "NEES_BOUND_95", "landmark_arrays", "landmark_counts", "detection_arrays", "scan_strips"]
 
 log = logging.getLogger("irmap.viewer")
 
@@ -115,7 +115,8 @@ def open_recording(application_id: str, *, recording_id: str | None = None, spaw
     connect : a gRPC URL of a running viewer or ``rerun --serve-grpc``, e.g.
         ``rerun+http://127.0.0.1:9876/proxy``
     serve : host a gRPC server on 127.0.0.1 (``serve_port``, default 9876) and the web viewer
-        (port 9090), and open a browser on it; keep the process alive while watching
+        over HTTP (rerun's default port 9090), and open a browser on it; keep the process alive
+        while watching
     save : write an ``.rrd`` (with a footer once the stream is disconnected)
     headless : no sink at all: everything logged is serialised and dropped, nothing leaves the
         process and nothing piles up in memory (benchmarks, dry runs); excludes the others

@@ -350,3 +350,50 @@ def test_a_mapper_session_is_drawn_as_the_mapper_left_it(tmp_path):
     assert rows(data, ENTITIES["landmark_counts"], "Scalars:scalars")[-1][5] == len(final)
     assert rows(data, ENTITIES["intensity"], "LineStrips2D:labels")[-1] == ["centre"]
     assert len(rows(data, ENTITIES["nis"], "Scalars:scalars")) == with_nis > 0
+
+
+def test_connect_streams_the_session_and_blueprint_to_a_running_receiver(tmp_path):
+    """A headless ``rerun`` process (the CLI in the wheel) listening on loopback saves what it gets."""
+    import shutil
+    import socket
+    import subprocess
+    import sys
+    import time
+    import warnings
+    from pathlib import Path
+
+    exe = Path(sys.executable).parent / "rerun"
+    exe = str(exe) if exe.exists() else shutil.which("rerun")
+    if exe is None:
+        pytest.skip("no rerun executable")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "received.rrd"
+    receiver = subprocess.Popen([exe, "--bind", "127.0.0.1", "--port", str(port), "--save", str(out)],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the receiver did not start"
+                time.sleep(0.1)
+        rec = open_recording("irmap-test", recording_id="connected", connect=f"rerun+http://127.0.0.1:{port}/proxy")
+        view = SessionView(rec, OFFSET)
+        for k in range(N_STEPS):
+            view.log_step(make_step(k))
+        rec.flush()
+        rec.disconnect()
+        time.sleep(0.5)
+    finally:
+        receiver.terminate()
+        receiver.wait(timeout=30)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")              # the receiver, stopped, writes no footer
+        reader = RrdReader(out)
+        chunks = reader.stream().to_chunks()
+    assert [r.recording_id for r in reader.recordings()] == ["connected"] and len(reader.blueprints()) == 1
+    assert sum(ch.num_rows for ch in chunks if ch.entity_path == "/" + ENTITIES["intensity"]) == N_STEPS
