@@ -354,7 +354,9 @@ def test_a_mapper_session_is_drawn_as_the_mapper_left_it(tmp_path):
 
 def test_connect_streams_the_session_and_blueprint_to_a_running_receiver(tmp_path):
     """A headless ``rerun`` process (the CLI in the wheel) listening on loopback saves what it gets."""
+    import os
     import shutil
+    import signal
     import socket
     import subprocess
     import sys
@@ -370,8 +372,10 @@ def test_connect_streams_the_session_and_blueprint_to_a_running_receiver(tmp_pat
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     out = tmp_path / "received.rrd"
+    # its own process group: the ``rerun`` script is a Python wrapper that starts the binary as a
+    # child, and terminating only the wrapper would leave the binary running
     receiver = subprocess.Popen([exe, "--bind", "127.0.0.1", "--port", str(port), "--save", str(out)],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + 30
         while True:
@@ -389,7 +393,7 @@ def test_connect_streams_the_session_and_blueprint_to_a_running_receiver(tmp_pat
         rec.disconnect()
         time.sleep(0.5)
     finally:
-        receiver.terminate()
+        os.killpg(receiver.pid, signal.SIGTERM)
         receiver.wait(timeout=30)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")              # the receiver, stopped, writes no footer
