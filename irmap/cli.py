@@ -155,6 +155,13 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config setting, e.g. --set mapping.mode=known (repeatable)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    g = p.add_argument_group("Rerun (by default the recording is saved as session.rrd in the output folder)")
+    g.add_argument("--spawn", action="store_true", help="start a Rerun viewer and stream to it (needs a display)")
+    g.add_argument("--connect", metavar="URL", nargs="?", const="rerun+http://127.0.0.1:9876/proxy",
+                   help="stream to a running viewer (default rerun+http://127.0.0.1:9876/proxy)")
+    g.add_argument("--serve", action="store_true", help="serve the web viewer on this machine")
+    g.add_argument("--save", metavar="RRD", help="save the recording here")
+    g.add_argument("--no-rerun", action="store_true", help="no Rerun recording at all")
 
 
 def _version() -> str:
@@ -347,15 +354,47 @@ def _cmd_run(args) -> int:
     progress = Progress(enabled=not args.quiet)
     rig = _open_rig(cfg)
     t0 = time.perf_counter()
+    rec, view = _open_view(args, cfg, out, rig.info.table_offset_m)
     try:
-        steps, detector = run(cfg, rig, log, progress=progress)
+        steps, detector = run(cfg, rig, log, progress=progress, on_step=view.log_step if view else None)
     finally:
         rig.close()
+        if rec is not None:
+            rec.disconnect()
     metrics = session_metrics(cfg, detector, steps)
     write_outputs(out, steps, metrics)
+    _picture(out / "map.png", cfg, steps)
     print(f"session: seed {cfg.seed}, {Path(cfg.source).name}, output in {out}")
     print(summary(steps, metrics, time.perf_counter() - t0))
     return 0
+
+
+def _open_view(args, cfg, out, table_offset_m):
+    """The Rerun recording and view the options ask for (None, None with --no-rerun)."""
+    if args.no_rerun:
+        return None, None
+    from .viewer import SessionView, open_recording
+
+    save = args.save or (None if out is None else str(out / "session.rrd"))
+    try:
+        rec = open_recording("irmap", spawn=args.spawn, connect=args.connect, serve=args.serve, save=save,
+                             headless=save is None and not (args.spawn or args.connect or args.serve))
+    except Exception as exc:            # no viewer to spawn, a bad URL: say so, keep mapping
+        raise ConfigErrorForCli(f"rerun: {exc}") from None
+    view = SessionView(rec, table_offset_m, cylinder_radius_m=cfg.targets.cylinder_radius_m)
+    if cfg.truth is not None:
+        view.log_truth(cfg.truth)
+    return rec, view
+
+
+def _picture(path: Path, cfg, steps) -> None:
+    from .export import write_png
+
+    if steps:
+        true_poses = [s.true_pose for s in steps if s.true_pose is not None]
+        write_png([lm for lm in steps[-1].landmarks if lm.confirmed], path, truth=cfg.truth,
+                  poses=np.array([s.pose for s in steps]),
+                  true_poses=np.array(true_poses) if len(true_poses) == len(steps) else None)
 
 
 def _open_rig(cfg):
@@ -383,15 +422,33 @@ def _cmd_replay(args) -> int:
 
     t0 = time.perf_counter()
     log = _log_path(args.log)
-    cfg, steps, detector, skipped = replay(log, args.set, progress=Progress(enabled=not args.quiet))
+    out = Path(args.out) if args.out else None
+    views = {}
+
+    def on_step(step):
+        if "view" not in views:
+            views["rec"], views["view"] = _open_view(args, views["cfg"], out, views["cfg"].table_offset_m)
+        if views["view"] is not None:
+            views["view"].log_step(step)
+
+    def on_config(cfg):
+        views["cfg"] = cfg
+
+    try:
+        cfg, steps, detector, skipped = replay(log, args.set, progress=Progress(enabled=not args.quiet),
+                                               on_step=on_step, on_config=on_config)
+    finally:
+        if views.get("rec") is not None:
+            views["rec"].disconnect()
     for s in skipped:
         where = f"line {s.line} (byte {s.offset})" if s.line > 0 else "a record"
         print(f"irmap: replay: skipped {where}: {s.reason}", file=sys.stderr)
     if not steps:
         raise ConfigErrorForCli(f"{log}: no complete scan record to replay")
     metrics = session_metrics(cfg, detector, steps)
-    if args.out:
-        write_outputs(Path(args.out), steps, metrics)
+    if out is not None:
+        write_outputs(out, steps, metrics)
+        _picture(out / "map.png", cfg, steps)
     print(f"replay: {len(steps)} scans of {log}" + (f", {len(skipped)} damaged line(s) skipped" if skipped else ""))
     print(summary(steps, metrics, time.perf_counter() - t0))
     return 0
@@ -404,9 +461,11 @@ def _cmd_export(args) -> int:
     src = Path(args.source)
     if src.is_dir():
         src = src / "map.json" if (src / "map.json").exists() else src / "session.jsonl"
+    truth = None
     if src.suffix == ".jsonl":
-        _, steps, _, _ = replay(src, progress=None)
+        cfg, steps, _, _ = replay(src, progress=None)
         landmarks = [lm for lm in (steps[-1].landmarks if steps else []) if lm.confirmed]
+        truth = cfg.truth
     else:
         landmarks = export.read_json(src)
     out = Path(args.output)
@@ -422,7 +481,7 @@ def _cmd_export(args) -> int:
         grid, origin = export.occupancy(landmarks, res)
         export.write_nav2(out.with_suffix(""), grid, res, origin)
     else:
-        export.write_png(landmarks, out)
+        export.write_png(landmarks, out, truth=truth)
     print(f"export: {len(landmarks)} landmarks to {out}")
     return 0
 

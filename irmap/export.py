@@ -197,8 +197,8 @@ def read_json(path: str | Path) -> list[LandmarkEstimate]:
     return out
 
 
-def write_png(landmarks: list[LandmarkEstimate], path: str | Path, truth=None, poses=None) -> Path:
+def write_png(landmarks: list[LandmarkEstimate], path: str | Path, truth=None, poses=None, true_poses=None) -> Path:
     """A picture of the map (see :func:`irmap.figures.map_png`)."""
     from .figures import map_png
 
-    return map_png(landmarks, path, truth=truth, poses=poses)
+    return map_png(landmarks, path, truth=truth, poses=poses, true_poses=true_poses)

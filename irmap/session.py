@@ -562,7 +562,8 @@ def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | Non
     return steps, detector
 
 
-def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=None, detector=None):
+def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=None, detector=None,
+           on_config=None):
     """Re-run detection and mapping from a log's raw scans, with its settings or others.
     Returns (config, steps, detector, skipped lines)."""
     import tempfile
@@ -576,6 +577,8 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
         cfg_path.write_text(yaml.safe_dump(h["config"], sort_keys=False), encoding="utf-8")
         cfg = load_session(cfg_path, overrides, files=h.get("files") or {})
     cfg = dataclasses_replace(cfg, source=str(log_path))
+    if on_config:
+        on_config(cfg)
     detector = detector or build_detector(cfg, progress)
     session = Session(cfg, detector)
     steps = []
@@ -607,8 +610,8 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
         steps.append(step)
         if on_step:
             on_step(step)
-        if progress:
-            progress(len(steps), len(steps), "replay")
+    if progress and steps:
+        progress(len(steps), len(steps), "replay")
     return cfg, steps, detector, reader.skipped
 
 
