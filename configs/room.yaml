@@ -17,8 +17,8 @@ robot:
   sensors: 2
 
 trajectory:                             # driven in order: turn towards a waypoint, go straight
-  waypoints_cm: [[360, 40], [360, 260], [40, 260], [40, 140], [220, 140],
-                 [220, 95], [320, 95], [320, 185], [220, 185], [220, 95]]
+  waypoints_cm: [[360, 40], [360, 260], [40, 260], [40, 140], [212, 140],
+                 [212, 82], [328, 82], [328, 198], [212, 198], [212, 82]]
   step_cm: 15                           # a scan at most every 15 cm (and after every turn)
 
 scan: {start_deg: -180, step_deg: 0.3, count: 1200}     # a full turn

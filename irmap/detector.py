@@ -139,7 +139,7 @@ class Detector:
         if found is not None and found[0] > limit:
             # a wall cut short by its ends (a pillar's face) has cliffs no reference has:
             # fit a plane to its core alone
-            core = mask & (sub >= 0.6 * sub.max(axis=1, keepdims=True))
+            core = mask & (sub >= 0.8 * sub.max(axis=1, keepdims=True))
             found = min(found, self._best(sub, core, ("plane",)) or found, key=lambda f: f[0])
         if found is None:
             return None

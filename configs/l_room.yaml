@@ -1,0 +1,57 @@
+# An L-shaped room, 4.0 m by 3.0 m less a 2.2 m x 1.4 m corner: its inside vertex is a
+# convex edge seen from the room. Painted walls, a wooden panel, a steel cabinet side, a
+# table's legs. The robot loops 40 cm from the walls, scanning a full turn every 15 cm.
+# Lengths in cm, angles in degrees.
+#
+#   irmap run --config configs/l_room.yaml
+
+seed: 0                                 # scan noise and odometry errors
+sensor: sensor.yaml                     # these three files: next to this one, else irmap's own
+targets: targets.yaml
+protocols: protocols.yaml
+
+robot:
+  start: {position_cm: [40, 40], heading_deg: 0}
+  radius_cm: 15                         # the trajectory keeps this far from everything
+  table_offset_cm: [5, 0]               # the turntable's axis, forward and left of the robot's centre
+  sensors: 2
+
+trajectory:                             # driven in order: turn towards a waypoint, go straight
+  waypoints_cm: [[360, 40], [360, 120], [140, 120], [140, 260], [40, 260], [40, 50]]
+  step_cm: 15                           # a scan at most every 15 cm (and after every turn)
+
+scan: {start_deg: -180, step_deg: 0.3, count: 1200}     # a full turn
+
+odometry:                               # Gaussian errors per move
+  forward_percent: 2.0                  # of the distance driven
+  lateral_percent: 1.0
+  heading_percent_of_turn: 2.0
+  heading_deg_per_m: 1.0
+
+references:                             # what the detector knows: the room's surfaces, each
+  seed: 0                               # scanned the papers' way (every type, every 2.5 cm)
+  window_deg: 75                        # table angles either side of a return's centre
+  variants:
+    - {material: white_paint}
+    - {material: wood, cylinder_radius_cm: 4.8}
+    - {material: aluminium, cylinder_radius_cm: 2.5}
+
+mapping:
+  mode: slam                            # slam: pose and map in one filter; known: poses given
+  confirm_after: 3                      # sightings before a landmark is on the map
+  gate_probability: 0.99                # chi-square gate of an association
+  new_probability: 0.9999               # a new landmark only outside this wider gate
+
+world:
+  materials_from: targets.yaml
+  room:                                 # seen from inside: convex vertices are corners, the
+    points_cm: [[0, 0], [400, 0], [400, 160], [180, 160], [180, 300], [0, 300]]   # reflex one an edge
+    material: white_paint
+  walls:
+    - points_cm: [[0.2, 60], [0.2, 240]]        # a varnished wooden panel, 2 mm proud of the wall
+      material: wood
+    - points_cm: [[250, 0.2], [350, 0.2]]       # a steel cabinet's side
+      material: aluminium
+  cylinders:
+    - {centre_cm: [90, 200], radius_cm: 4.8, material: wood}      # table legs
+    - {centre_cm: [90, 100], radius_cm: 4.8, material: wood}

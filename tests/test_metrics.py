@@ -1,0 +1,194 @@
+"""Map metrics against the ground truth of configs/room.yaml: a perfect map scores perfectly,
+and each kind of mistake (a duplicate, a phantom, a wrong type, an offset) moves exactly the
+score it should, by the amount it should."""
+
+import math
+
+import numpy as np
+import pytest
+
+from irmap.mapper import LandmarkEstimate
+from irmap.metrics import evaluate, in_reach, wall_error
+from irmap.session import load_session
+from irmap.truth import TrueWall
+from irmap_robot.config import default_config_path
+from irmap_robot.world import TARGET_TYPES
+
+
+@pytest.fixture(scope="module")
+def room():
+    return load_session(default_config_path("room.yaml"))
+
+
+def one_hot(kind):
+    p = np.full(4, 1e-3)
+    p[TARGET_TYPES.index(kind)] = 1.0
+    return p / p.sum()
+
+
+def perfect_map(truth):
+    """One confirmed landmark exactly on every true feature, of the right type."""
+    out = []
+    for w in truth.walls:
+        out.append(LandmarkEstimate(len(out), "plane", np.array([w.rho_m, w.phi_rad]), np.eye(2) * 1e-6, 5, True,
+                                    type_posterior=one_hot("plane")))
+    for p in truth.points:
+        out.append(LandmarkEstimate(len(out), p.type, p.position_m.copy(), np.eye(2) * 1e-6, 5, True,
+                                    radius_m=p.radius_m, type_posterior=one_hot(p.type)))
+    return out
+
+
+def everything(truth):
+    return {**{("wall", i): True for i in range(len(truth.walls))},
+            **{("point", i): True for i in range(len(truth.points))}}
+
+
+# -- wall_error ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("rho,phi", [(4.0, 0.0), (3.0, math.pi / 2), (0.0, math.pi / 2), (1.2, -math.pi / 2),
+                                     (2.5, math.pi - 1e-9)])
+def test_a_line_and_its_flipped_form_are_the_same_line(rho, phi):
+    wall = TrueWall(rho, phi, ())
+    assert wall_error(rho, phi, wall) == pytest.approx((0.0, 0.0), abs=1e-9)
+    assert wall_error(-rho, phi + math.pi, wall) == pytest.approx((0.0, 0.0), abs=1e-9)
+    assert wall_error(-rho, phi - math.pi, wall) == pytest.approx((0.0, 0.0), abs=1e-9)
+    assert wall_error(rho, phi + 2 * math.pi, wall) == pytest.approx((0.0, 0.0), abs=1e-9)
+
+
+def test_wall_errors_are_the_offsets_of_the_line():
+    wall = TrueWall(4.0, 0.0, ())
+    d_rho, d_phi = 0.012, math.radians(1.5)
+    assert wall_error(4.0 + d_rho, -d_phi, wall) == pytest.approx((d_rho, d_phi), abs=1e-12)
+    # the same line written the other way round
+    assert wall_error(-(4.0 + d_rho), math.pi - d_phi, wall) == pytest.approx((d_rho, d_phi), abs=1e-12)
+    # a wall through the origin seen with a slightly negative rho
+    floor = TrueWall(0.0, math.pi / 2, ())
+    assert wall_error(-0.002, -math.pi / 2 + 0.01, floor) == pytest.approx((0.002, 0.01), abs=1e-12)
+
+
+def test_parallel_walls_across_the_room_are_far_apart():
+    """x = 0 and x = 4 share phi = 0; flipping cannot bring them together."""
+    assert wall_error(0.0, 0.0, TrueWall(4.0, 0.0, ()))[0] == pytest.approx(4.0)
+    assert wall_error(-4.0, math.pi, TrueWall(4.0, 0.0, ()))[0] == pytest.approx(0.0, abs=1e-12)
+
+
+# -- evaluate -----------------------------------------------------------------------------------
+def test_the_room_truth_is_what_the_config_describes(room):
+    t = room.truth
+    assert len(t.walls) == 8                # 4 room walls (panels merged) and 4 pillar faces
+    assert sorted(p.type for p in t.points) == ["corner"] * 4 + ["cylinder"] * 3 + ["edge"] * 4
+
+
+def test_a_map_on_the_truth_scores_perfectly(room):
+    t = room.truth
+    m = evaluate(perfect_map(t), t, everything(t), final_pose=np.array([1.0, 2.0, 0.3]),
+                 true_final_pose=np.array([1.0, 2.0, 0.3]))
+    assert m["features_in_reach"] == m["landmarks"] == 19
+    assert (m["recall"], m["precision"], m["type_accuracy"]) == (1.0, 1.0, 1.0)
+    assert m["point_rmse_cm"] == m["wall_rho_mae_cm"] == m["wall_phi_mae_deg"] == pytest.approx(0.0, abs=1e-9)
+    assert m["final_pose_error_cm"] == 0.0 and m["final_heading_error_deg"] == 0.0
+    assert m["missed"] == []
+
+
+def test_a_duplicate_lowers_precision_only(room):
+    t = room.truth
+    lms = perfect_map(t)
+    n = len(lms)
+    twin = lms[1]                                             # the x = 4 wall, 1 cm off
+    lms.append(LandmarkEstimate(n, "plane", twin.mean + [0.01, 0.0], twin.covariance, 5, True))
+    m = evaluate(lms, t, everything(t))
+    assert m["precision"] == pytest.approx(n / (n + 1))
+    assert m["recall"] == 1.0 and m["type_accuracy"] == 1.0 and m["wall_rho_mae_cm"] == 0.0
+
+
+def test_a_phantom_lowers_precision_only(room):
+    t = room.truth
+    lms = perfect_map(t)
+    n = len(lms)
+    lms.append(LandmarkEstimate(n, "cylinder", np.array([2.0, 2.6]), np.eye(2) * 1e-6, 5, True, radius_m=0.048))
+    m = evaluate(lms, t, everything(t))
+    assert m["precision"] == pytest.approx(n / (n + 1))
+    assert m["recall"] == 1.0 and m["type_accuracy"] == 1.0
+
+
+def test_unconfirmed_landmarks_do_not_count(room):
+    t = room.truth
+    lms = perfect_map(t)
+    lms.append(LandmarkEstimate(len(lms), "cylinder", np.array([2.0, 2.6]), np.eye(2), 1, False))
+    lms[0].confirmed = False
+    m = evaluate(lms, t, everything(t))
+    assert m["landmarks"] == len(lms) - 2 and m["precision"] == 1.0
+    assert m["recall"] == pytest.approx(18 / 19) and m["missed"] == ["wall 0"]
+
+
+def test_a_wrong_type_lowers_type_accuracy(room):
+    t = room.truth
+    lms = perfect_map(t)
+    n = len(lms)
+    edge = next(lm for lm in lms if lm.type == "edge")
+    edge.type, edge.type_posterior = "corner", one_hot("corner")
+    m = evaluate(lms, t, everything(t))
+    assert m["type_accuracy"] == pytest.approx((n - 1) / n)
+    assert m["recall"] == 1.0 and m["precision"] == 1.0
+
+
+def test_a_point_landmarks_type_is_the_point_type_its_detections_voted_for(room):
+    """A cylinder landmark whose posterior says edge counts as an edge."""
+    t = room.truth
+    lms = perfect_map(t)
+    edge = next(lm for lm in lms if lm.type == "edge")
+    edge.type = "cylinder"                                   # the mapper's edge/cylinder confusion
+    assert evaluate(lms, t, everything(t))["type_accuracy"] == 1.0
+    edge.type_posterior = one_hot("cylinder")
+    assert evaluate(lms, t, everything(t))["type_accuracy"] == pytest.approx(18 / 19)
+
+
+def test_errors_are_the_offsets_put_in(room):
+    t = room.truth
+    lms = perfect_map(t)
+    n_walls, n_points = len(t.walls), len(t.points)
+    lms[0].mean = lms[0].mean + [0.02, math.radians(2.0)]            # one wall: 2 cm, 2 deg
+    lms[n_walls].mean = lms[n_walls].mean + [0.03, 0.04]             # one point: 5 cm ... at the limit
+    lms[n_walls + 1].mean = lms[n_walls + 1].mean + [0.0, 0.01]      # another: 1 cm
+    m = evaluate(lms, t, everything(t))
+    assert m["recall"] == 1.0 and m["precision"] == 1.0
+    assert m["wall_rho_mae_cm"] == pytest.approx(2.0 / n_walls)
+    assert m["wall_phi_mae_deg"] == pytest.approx(2.0 / n_walls)
+    assert m["point_rmse_cm"] == pytest.approx(math.sqrt((5.0 ** 2 + 1.0 ** 2) / n_points))
+
+
+def test_a_landmark_beyond_the_match_distance_is_a_phantom_and_its_feature_missed(room):
+    t = room.truth
+    lms = perfect_map(t)
+    n = len(lms)
+    cyl = next(i for i, lm in enumerate(lms) if lm.type == "cylinder")
+    lms[cyl].mean = lms[cyl].mean + [0.06, 0.0]
+    m = evaluate(lms, t, everything(t))
+    assert m["precision"] == pytest.approx((n - 1) / n) and m["recall"] == pytest.approx((n - 1) / n)
+    assert m["missed"] == [f"point {cyl - len(t.walls)}"]
+
+
+def test_recall_counts_only_features_within_reach(room):
+    t = room.truth
+    reach = everything(t)
+    reach[("wall", 0)] = reach[("point", 0)] = False
+    lms = [lm for lm in perfect_map(t) if lm.id not in (0, len(t.walls))]     # those two never mapped
+    m = evaluate(lms, t, reach)
+    assert m["features_in_reach"] == 17 and m["recall"] == 1.0 and m["precision"] == 1.0
+
+
+def test_in_reach_from_the_middle_of_the_room(room):
+    """From (200, 250) cm, with references reaching 5 m: the four room walls and the pillar's
+    face towards the robot (y = 160) are seen; its far face (y = 120) is hidden behind it;
+    the cylinders are in plain sight. With a 10 cm reach, nothing."""
+    t = room.truth
+    far = {k: 5.0 for k in TARGET_TYPES}
+    ok = in_reach(t, room.world, np.array([[2.0, 2.5, 0.0]]), far, 1)
+    walls = {(round(w.rho_m, 3), round(w.phi_rad, 3)): ok[("wall", i)] for i, w in enumerate(t.walls)}
+    assert walls[(1.6, round(math.pi / 2, 3))] and not walls[(1.2, round(math.pi / 2, 3))]
+    assert walls[(0.0, round(math.pi / 2, 3))] and walls[(3.0, round(math.pi / 2, 3))]
+    assert walls[(0.0, 0.0)] and walls[(4.0, 0.0)]
+    assert all(ok[("point", i)] for i, p in enumerate(t.points) if p.type == "cylinder")
+    near = in_reach(t, room.world, np.array([[2.0, 2.5, 0.0]]), {k: 0.1 for k in TARGET_TYPES}, 1)
+    assert not any(near.values())
+    twice = in_reach(t, room.world, np.array([[2.0, 2.5, 0.0]]), far, 2)
+    assert not any(twice.values())
