@@ -176,19 +176,19 @@ def test_recall_counts_only_features_within_reach(room):
     assert m["features_in_reach"] == 17 and m["recall"] == 1.0 and m["precision"] == 1.0
 
 
-def test_in_reach_from_the_middle_of_the_room(room):
-    """From (200, 250) cm, with references reaching 5 m: the four room walls and the pillar's
-    face towards the robot (y = 160) are seen; its far face (y = 120) is hidden behind it;
-    the cylinders are in plain sight. With a 10 cm reach, nothing."""
+def test_in_reach_from_above_the_pillar(room):
+    """From (270, 250) cm, with references reaching 5 m: the feet of the normals to the walls
+    x = 0, x = 4, y = 3 and the pillar's top face (y = 1.6) are in sight; the floor wall
+    (y = 0) is hidden behind the pillar, and the feet on the pillar's other faces' lines miss
+    their segments. The cylinders are in plain sight. With a 10 cm reach, nothing."""
     t = room.truth
     far = {k: 5.0 for k in TARGET_TYPES}
-    ok = in_reach(t, room.world, np.array([[2.0, 2.5, 0.0]]), far, 1)
-    walls = {(round(w.rho_m, 3), round(w.phi_rad, 3)): ok[("wall", i)] for i, w in enumerate(t.walls)}
-    assert walls[(1.6, round(math.pi / 2, 3))] and not walls[(1.2, round(math.pi / 2, 3))]
-    assert walls[(0.0, round(math.pi / 2, 3))] and walls[(3.0, round(math.pi / 2, 3))]
-    assert walls[(0.0, 0.0)] and walls[(4.0, 0.0)]
+    here = np.array([[2.7, 2.5, 0.0]])
+    ok = in_reach(t, room.world, here, far, 1)
+    seen = sorted((round(w.rho_m, 3), round(math.degrees(w.phi_rad))) for i, w in enumerate(t.walls)
+                  if ok[("wall", i)])
+    assert seen == [(0.0, 0), (1.6, 90), (3.0, 90), (4.0, 0)]
     assert all(ok[("point", i)] for i, p in enumerate(t.points) if p.type == "cylinder")
-    near = in_reach(t, room.world, np.array([[2.0, 2.5, 0.0]]), {k: 0.1 for k in TARGET_TYPES}, 1)
-    assert not any(near.values())
-    twice = in_reach(t, room.world, np.array([[2.0, 2.5, 0.0]]), far, 2)
-    assert not any(twice.values())
+    assert not any(in_reach(t, room.world, here, {k: 0.1 for k in TARGET_TYPES}, 1).values())
+    assert not any(in_reach(t, room.world, here, far, 2).values())          # seen once, not twice
+    assert in_reach(t, room.world, np.repeat(here, 2, axis=0), far, 2) == ok

@@ -1,0 +1,363 @@
+"""Mapping sessions: config checks, the plan, a short simulated session live and replayed from
+its log (also cut short), its map against the truth, and the ``run``/``replay``/``export``
+commands in-process.
+
+The detector's references are built once per test session into a temporary cache
+(``IRMAP_CACHE``), never the user's; the sessions drive a short part of configs/room.yaml's
+loop (about 30 stops) rather than the whole of it.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from irmap.cli import main
+from irmap.export import occupancy, read_json, read_nav2
+from irmap.metrics import wall_error
+from irmap.session import build_detector, load_session, plan, replay, run, session_metrics
+from irmap.sessionlog import Skipped
+from irmap_robot.config import ConfigError, default_config_path
+from irmap_robot.rig import compose
+
+ROOM = default_config_path("room.yaml")
+SHORT = "trajectory.waypoints_cm=[[200, 40], [360, 40], [360, 120]]"      # along y = 40, then up x = 360
+SHORTER = "trajectory.waypoints_cm=[[200, 40]]"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def cache(tmp_path_factory):
+    """A reference cache for this test session only (one path per session, so the
+    references are built once however many modules use it)."""
+    path = tmp_path_factory.getbasetemp() / "irmap-cache"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("IRMAP_CACHE", str(path))
+        yield path
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_session(ROOM, [SHORT])
+
+
+@pytest.fixture(scope="module")
+def detector(cfg):
+    return build_detector(cfg)
+
+
+@pytest.fixture(scope="module")
+def live(cfg, detector, tmp_path_factory):
+    """The short session run live on the simulated rig: (steps, log path)."""
+    log = tmp_path_factory.mktemp("live") / "session.jsonl"
+    steps, _ = run(cfg, cfg.simulated_rig(), log, detector)
+    return steps, log
+
+
+@pytest.fixture(scope="module")
+def known(live, detector):
+    """The live log replayed with the true poses (mapping.mode=known)."""
+    return replay(live[1], ["mapping.mode=known"], detector=detector)
+
+
+# -- configuration errors ---------------------------------------------------------------------
+def config_error(overrides) -> str:
+    with pytest.raises(ConfigError) as exc:
+        load_session(ROOM, overrides)
+    text = str(exc.value)
+    assert "\n" not in text and text.startswith(str(ROOM))
+    return text
+
+
+@pytest.mark.parametrize("overrides,words", [
+    (["robot.colour=red"], ["robot.colour: unknown key"]),
+    (["mapping.mode=fast"], ["mapping.mode", "slam, known", "'fast'"]),
+    (["trajectory.waypoints_cm=[[270, 140]]"], ["trajectory.waypoints_cm[0]", "(270, 140) cm", "unreachable",
+                                                 "not in the room's free space"]),
+    (["trajectory.waypoints_cm=[[200, 40], [450, 40]]"], ["trajectory.waypoints_cm[1]", "(450, 40)", "unreachable"]),
+    (["trajectory.waypoints_cm=[[200, 40], [200, -30]]"], ["trajectory.waypoints_cm[1]", "unreachable"]),
+    (["trajectory.waypoints_cm=[[200, 10]]"], ["trajectory.waypoints_cm[0]", "unreachable",
+                                               "within the robot's radius (15 cm)"]),
+    (["trajectory.waypoints_cm=[[360, 40], [360, 260], [200, 100]]"],
+     ["trajectory", "the leg from (360, 260) to (200, 100) cm runs through a wall or object"]),   # the pillar
+    (["trajectory.waypoints_cm=[[40, 140], [320, 140]]"], ["the leg from (40, 140) to (320, 140) cm runs through"]),
+    (["trajectory.waypoints_cm=[[200, 80], [40, 80]]"], ["the leg from (40, 40) to (200, 80) cm runs through"]),  # a leg
+    (["robot.start.position_cm=[40, 5]"], ["robot.start", "unreachable"]),
+])
+def test_a_bad_session_config_is_one_line_naming_the_key(overrides, words):
+    text = config_error(overrides)
+    for w in words:
+        assert w in text
+
+
+@pytest.mark.parametrize("start", [[270, 140], [450, 40]])
+@pytest.mark.xfail(strict=True, reason="session._check_trajectory takes the free space to be whichever polygons "
+                   "contain robot.start, so a start inside the pillar or outside the room is accepted")
+def test_a_start_inside_the_pillar_or_outside_the_room_is_unreachable(start):
+    text = config_error([f"robot.start.position_cm={start}", f"trajectory.waypoints_cm=[{start}]"])
+    assert "robot.start" in text and "unreachable" in text
+
+
+def test_a_modified_copy_of_the_config_finds_the_shipped_files(tmp_path):
+    raw = yaml.safe_load(ROOM.read_text())
+    raw["trajectory"]["waypoints_cm"] = [[200, 40]]
+    path = tmp_path / "short.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    cfg = load_session(path)
+    assert np.allclose(cfg.waypoints_m, [[2.0, 0.4]])
+    assert cfg.files["sensor"] == default_config_path("sensor.yaml").read_text()
+    raw["robot"]["colour"] = "red"
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match=r"short.yaml: robot.colour: unknown key"):
+        load_session(path)
+
+
+# -- the plan -------------------------------------------------------------------------------------
+@pytest.mark.parametrize("overrides", [[], [SHORT], ["trajectory.waypoints_cm=[[40, 40], [200, 40], [200, 40], "
+                                                     "[40, 140]]", "trajectory.step_cm=7"]])
+def test_the_plan_ends_at_the_last_waypoint_in_steps_of_at_most_step_cm(overrides):
+    cfg = load_session(ROOM, overrides)
+    moves = plan(cfg)
+    pose = cfg.start_pose
+    visited = []
+    for u in moves:
+        assert u[1] == 0.0                                       # no sideways moves
+        assert (u[0] == 0.0) != (u[2] == 0.0)                    # a turn or a straight step
+        assert 0.0 <= u[0] <= cfg.step_m + 1e-12
+        assert abs(u[2]) <= math.pi
+        pose = compose(pose, u)
+        visited.append(pose[:2])
+    assert np.allclose(pose[:2], cfg.waypoints_m[-1], atol=1e-9, rtol=0)
+    # every waypoint is reached on the way, in order
+    k = 0
+    for p in visited:
+        if k < len(cfg.waypoints_m) and np.allclose(p, cfg.waypoints_m[k], atol=1e-9):
+            k += 1
+        while k < len(cfg.waypoints_m) and k > 0 and np.allclose(cfg.waypoints_m[k], cfg.waypoints_m[k - 1]):
+            k += 1
+    assert k == len(cfg.waypoints_m)
+
+
+def test_the_short_plan_has_the_expected_moves(cfg):
+    moves = plan(cfg)
+    # 160 cm in 11 steps, 160 cm in 11, a quarter turn left, 80 cm in 6
+    assert len(moves) == 11 + 11 + 1 + 6
+    assert np.allclose([u[0] for u in moves[:22]], 1.6 / 11)
+    assert moves[22][2] == pytest.approx(math.pi / 2)
+    assert np.allclose([u[0] for u in moves[23:]], 0.8 / 6)
+
+
+# -- live and replayed ----------------------------------------------------------------------------
+def test_the_session_scans_at_every_stop_and_follows_the_plan(cfg, live):
+    steps, _ = live
+    assert len(steps) == len(plan(cfg)) + 1
+    assert [s.index for s in steps] == list(range(len(steps)))
+    assert np.allclose(steps[-1].true_pose, [3.6, 1.2, math.pi / 2], atol=1e-9)
+    assert steps[-1].scan.intensity_v.shape == (2, 1200)
+
+
+def same_maps(a, b):
+    assert len(a) == len(b) and len(a) > 0
+    for x, y in zip(a, b):
+        assert (x.id, x.type, x.sightings, x.confirmed) == (y.id, y.type, y.sightings, y.confirmed)
+        assert np.array_equal(x.mean, y.mean) and np.array_equal(x.covariance, y.covariance)
+
+
+def test_replay_gives_the_live_session_exactly(cfg, live, detector):
+    steps, log = live
+    rcfg, again, _, skipped = replay(log, detector=detector)
+    assert skipped == []
+    assert rcfg.raw == cfg.raw and rcfg.seed == cfg.seed and rcfg.source == str(log)
+    assert len(again) == len(steps)
+    for a, b in zip(steps, again):
+        assert np.array_equal(a.odometry, b.odometry) and np.array_equal(a.true_pose, b.true_pose)
+        assert np.array_equal(a.scan.intensity_v, b.scan.intensity_v)
+        assert np.array_equal(a.pose, b.pose) and np.array_equal(a.pose_covariance, b.pose_covariance)
+        assert [(d.type, d.range_m, d.landmark) for d in a.detections] == \
+               [(d.type, d.range_m, d.landmark) for d in b.detections]
+        same_maps(a.landmarks, b.landmarks) if a.landmarks else None
+    same_maps(steps[-1].landmarks, again[-1].landmarks)
+
+
+def test_replay_in_known_mode_puts_the_robot_at_the_true_poses(known):
+    kcfg, steps, _, skipped = known
+    assert kcfg.mode == "known" and skipped == []
+    assert all(np.array_equal(s.pose, s.true_pose) for s in steps[1:])
+    assert any(lm.confirmed for lm in steps[-1].landmarks)
+
+
+def scan_lines(data: bytes):
+    """(record index, line number from 1, byte offset, line length) of every scan record."""
+    out, offset = [], 0
+    for n, line in enumerate(data.split(b"\n")[:-1], start=1):
+        rec = json.loads(line[9:])
+        if rec["record"] == "scan":
+            out.append((rec["index"], n, offset, len(line) + 1))
+        offset += len(line) + 1
+    return out
+
+
+def test_a_log_cut_inside_a_scan_replays_every_complete_scan(live, detector, tmp_path):
+    steps, log = live
+    data = log.read_bytes()
+    scans = scan_lines(data)
+    rng = np.random.default_rng(4)
+    index, line, offset, length = scans[int(rng.integers(5, len(scans) - 5))]
+    cut = offset + int(rng.integers(1, length - 1))
+    short = tmp_path / "cut.jsonl"
+    short.write_bytes(data[:cut])
+    _, again, _, skipped = replay(short, detector=detector)
+    assert len(again) == index                                      # scans 0 .. index - 1
+    assert skipped == [Skipped(line, offset, "truncated (no end of line)")]
+    for a, b in zip(steps, again):                                  # the same session up to the cut
+        assert np.array_equal(a.pose, b.pose)
+    same_maps(steps[index - 1].landmarks, again[-1].landmarks)
+
+
+@pytest.mark.xfail(strict=True, reason="a damaged scan record loses its odometry increment with it: the replayed "
+                   "pose stays a whole step (~15 cm) behind for the rest of the session")
+def test_a_damaged_scan_in_the_middle_costs_its_scan_not_the_robots_position(live, detector, tmp_path):
+    steps, log = live
+    data = bytearray(log.read_bytes())
+    index, line, offset, length = next(s for s in scan_lines(bytes(data)) if s[0] == 15)
+    assert steps[15].odometry[0] > 0.1                               # a straight step of ~14.5 cm
+    data[offset + length // 2] ^= 0x01
+    bad = tmp_path / "damaged.jsonl"
+    bad.write_bytes(bytes(data))
+    _, again, _, skipped = replay(bad, detector=detector)
+    assert skipped == [Skipped(line, offset, "checksum mismatch")]
+    assert len(again) == len(steps) - 1
+    intact = np.hypot(*(steps[-1].pose - steps[-1].true_pose)[:2])
+    damaged = np.hypot(*(again[-1].pose - again[-1].true_pose)[:2])
+    assert damaged < intact + 0.03
+
+
+# -- the map against the truth ---------------------------------------------------------------------
+def test_known_poses_recover_the_walls_seen(known, detector):
+    kcfg, steps, _, _ = known
+    m = session_metrics(kcfg, detector, steps)
+    assert m["precision"] == 1.0 and m["type_accuracy"] == 1.0
+    assert m["recall"] >= 0.8
+    assert m["wall_rho_mae_cm"] < 0.5 and m["wall_phi_mae_deg"] < 0.5
+    assert m["final_pose_error_cm"] == 0.0
+    walls = [lm for lm in steps[-1].landmarks if lm.confirmed and lm.type == "plane"]
+    # the robot drove along y = 0 and up to x = 4: both walls are on the map, each within 0.5 cm, 0.5 deg
+    for w_true in (kcfg.truth.walls[0], kcfg.truth.walls[1]):
+        assert (w_true.rho_m, w_true.phi_rad) in [(0.0, math.pi / 2), (4.0, 0.0)]
+        errs = [wall_error(lm.mean[0], lm.mean[1], w_true) for lm in walls]
+        assert min(e[0] for e in errs) < 0.005 and min(e[1] for e in errs) < math.radians(0.5)
+    for lm in walls:
+        e = min((wall_error(lm.mean[0], lm.mean[1], w) for w in kcfg.truth.walls), key=lambda e: e[0])
+        assert e[0] < 0.005 and e[1] < math.radians(0.5)
+    cylinders = [lm for lm in steps[-1].landmarks if lm.confirmed and lm.type == "cylinder"]
+    assert any(np.hypot(*(lm.mean - [1.2, 0.8])) < 0.01 for lm in cylinders)     # the table leg passed
+
+
+def test_slam_keeps_the_pose_within_a_few_centimetres(cfg, live, detector):
+    steps, _ = live
+    m = session_metrics(cfg, detector, steps)
+    assert m["precision"] == 1.0
+    assert m["final_pose_error_cm"] < 5.0
+    assert m["final_pose_error_cm"] > 0.0                    # the odometry is noisy: not trivially exact
+
+
+# -- the command line ----------------------------------------------------------------------------
+METRIC_KEYS = {"recall", "precision", "type_accuracy", "point_rmse_cm", "wall_rho_mae_cm", "wall_phi_mae_deg",
+               "final_pose_error_cm"}
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory):
+    """``irmap run`` of a shortened copy of configs/room.yaml: (return code, output folder)."""
+    base = tmp_path_factory.mktemp("cli")
+    raw = yaml.safe_load(ROOM.read_text())
+    raw["trajectory"]["waypoints_cm"] = [[200, 40]]
+    config = base / "short.yaml"
+    config.write_text(yaml.safe_dump(raw))
+    out = base / "out"
+    code = main(["run", "--config", str(config), "--out", str(out), "-q", "--no-rerun",
+                 "--set", "mapping.mode=known"])
+    return code, out
+
+
+def test_cli_run_writes_the_session_and_its_map(cli_run):
+    code, out = cli_run
+    assert code == 0
+    for name in ("session.jsonl", "map.json", "map.geojson", "map.yaml", "map.pgm", "metrics.json"):
+        assert (out / name).is_file(), name
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert METRIC_KEYS <= set(metrics)
+    assert metrics["final_pose_error_cm"] == 0.0 and metrics["precision"] == 1.0
+    landmarks = read_json(out / "map.json")
+    assert landmarks and metrics["landmarks"] == len(landmarks)
+
+
+def test_cli_replay_gives_the_same_map(cli_run, tmp_path, capsys):
+    _, out = cli_run
+    assert main(["replay", str(out), "-q", "--no-rerun", "--out", str(tmp_path)]) == 0
+    assert "replay: 12 scans" in capsys.readouterr().out
+    assert json.loads((tmp_path / "map.json").read_text()) == json.loads((out / "map.json").read_text())
+    assert json.loads((tmp_path / "metrics.json").read_text()) == json.loads((out / "metrics.json").read_text())
+
+
+def test_cli_exports_valid_geojson(cli_run, tmp_path):
+    from shapely.geometry import shape
+
+    _, out = cli_run
+    target = tmp_path / "map.geojson"
+    assert main(["export", str(out), "--format", "geojson", "-o", str(target), "-q"]) == 0
+    doc = json.loads(target.read_text())
+    landmarks = read_json(out / "map.json")
+    assert doc["type"] == "FeatureCollection" and len(doc["features"]) == len(landmarks)
+    for f, lm in zip(doc["features"], landmarks):
+        g = shape(f["geometry"])
+        assert g.is_valid and not g.is_empty
+        assert f["properties"]["type"] == lm.type
+        if lm.type == "plane":                                 # the segment lies on the wall's line
+            xy = np.asarray(g.coords)
+            assert np.allclose(xy @ [math.cos(lm.mean[1]), math.sin(lm.mean[1])], lm.mean[0], atol=1e-9)
+
+
+def test_cli_exports_a_nav2_map_that_reloads(cli_run, tmp_path):
+    _, out = cli_run
+    target = tmp_path / "nav" / "room.yaml"
+    assert main(["export", str(out), "--format", "nav2", "-o", str(target), "--resolution-cm", "4", "-q"]) == 0
+    assert target.is_file() and target.with_suffix(".pgm").is_file()
+    grid, resolution, origin = read_nav2(target)
+    want, want_origin = occupancy(read_json(out / "map.json"), 0.04)
+    assert resolution == 0.04 and np.allclose(origin, [*want_origin, 0.0])
+    assert np.array_equal(grid, want)
+    # the wall y = 0 the robot drove along is occupied under (1 m, 0 m)
+    col, row = int((1.0 - origin[0]) / resolution), int((0.0 - origin[1]) / resolution)
+    assert grid[row, col] == 100
+
+
+def test_cli_bad_config_exits_2_with_one_line(tmp_path, capsys):
+    raw = yaml.safe_load(ROOM.read_text())
+    raw["robot"]["colour"] = "red"
+    config = tmp_path / "bad.yaml"
+    config.write_text(yaml.safe_dump(raw))
+    code = main(["run", "--config", str(config), "--out", str(tmp_path / "out"), "-q", "--no-rerun"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("irmap: error: ") and err.count("\n") == 1 and "robot.colour: unknown key" in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out" / "session.jsonl").exists()
+
+
+def test_cli_unreachable_waypoint_exits_2(tmp_path, capsys):
+    code = main(["run", "--config", str(ROOM), "--out", str(tmp_path), "-q", "--no-rerun",
+                 "--set", "trajectory.waypoints_cm=[[270, 140]]"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "unreachable" in err
+
+
+def test_cli_replay_of_something_that_is_not_a_log_exits_2(tmp_path, capsys):
+    notes = tmp_path / "session.jsonl"
+    notes.write_text("not a log\n")
+    assert main(["replay", str(tmp_path), "-q", "--no-rerun"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not an irmap session log" in err and "session.jsonl" in err
+    assert main(["replay", str(tmp_path / "missing.jsonl"), "-q", "--no-rerun"]) == 2
+    assert "no such log file" in capsys.readouterr().err
