@@ -115,12 +115,12 @@ def test_a_modified_copy_of_the_config_finds_the_shipped_files(tmp_path):
 
 # -- the plan -------------------------------------------------------------------------------------
 @pytest.mark.parametrize("overrides", [[], [SHORT], ["trajectory.waypoints_cm=[[40, 40], [200, 40], [200, 40], "
-                                                     "[40, 140]]", "trajectory.step_cm=7"]])
+                                                     "[200, 140]]", "trajectory.step_cm=7"]])
 def test_the_plan_ends_at_the_last_waypoint_in_steps_of_at_most_step_cm(overrides):
     cfg = load_session(ROOM, overrides)
     moves = plan(cfg)
     pose = cfg.start_pose
-    visited = []
+    visited = [pose[:2]]
     for u in moves:
         assert u[1] == 0.0                                       # no sideways moves
         assert (u[0] == 0.0) != (u[2] == 0.0)                    # a turn or a straight step
@@ -131,12 +131,8 @@ def test_the_plan_ends_at_the_last_waypoint_in_steps_of_at_most_step_cm(override
     assert np.allclose(pose[:2], cfg.waypoints_m[-1], atol=1e-9, rtol=0)
     # every waypoint is reached on the way, in order
     k = 0
-    for p in visited:
-        if k < len(cfg.waypoints_m) and np.allclose(p, cfg.waypoints_m[k], atol=1e-9):
-            k += 1
-        while k < len(cfg.waypoints_m) and k > 0 and np.allclose(cfg.waypoints_m[k], cfg.waypoints_m[k - 1]):
-            k += 1
-    assert k == len(cfg.waypoints_m)
+    for w in cfg.waypoints_m:
+        k = next(j for j in range(k, len(visited)) if np.allclose(visited[j], w, atol=1e-9, rtol=0))
 
 
 def test_the_short_plan_has_the_expected_moves(cfg):
@@ -176,7 +172,8 @@ def test_replay_gives_the_live_session_exactly(cfg, live, detector):
         assert np.array_equal(a.pose, b.pose) and np.array_equal(a.pose_covariance, b.pose_covariance)
         assert [(d.type, d.range_m, d.landmark) for d in a.detections] == \
                [(d.type, d.range_m, d.landmark) for d in b.detections]
-        same_maps(a.landmarks, b.landmarks) if a.landmarks else None
+        if a.landmarks:
+            same_maps(a.landmarks, b.landmarks)
     same_maps(steps[-1].landmarks, again[-1].landmarks)
 
 
