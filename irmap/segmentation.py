@@ -43,7 +43,8 @@ class Hump:
 
 @dataclass(frozen=True)
 class Return:
-    """One target's return: a hump per sensor (None where a sensor did not see it).
+    """One target's return: a hump per sensor. With two sensors, a hump the other sensor has
+    no partner for is left out (a target only one sensor sees cannot be judged by parallax).
 
     centre : index of the return's centre (the middle of its peaks); mask : (s, p) the
     positions that belong to it

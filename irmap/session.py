@@ -293,13 +293,14 @@ def _check_trajectory(cfg: SessionConfig, root: Section) -> None:
     obstacles = [LineString([a, b]) for a, b in zip(w.seg_start_m, w.seg_end_m)]
     obstacles += [Point(c).buffer(r, 32) for c, r in zip(w.circle_center_m, w.circle_radius_m)]
     solid = unary_union(obstacles)
-    rooms = [p for p in w.polygons if p.contains(Point(cfg.start_pose[:2]))]
-    pillars = [p for p in w.polygons if not p.contains(Point(cfg.start_pose[:2]))]
+    # rooms are the outermost polygons (seen from inside), pillars the ones inside them
+    rooms = [p for p in w.polygons if not any(q is not p and q.contains(p) for q in w.polygons)]
+    pillars = [p for p in w.polygons if not any(p is r for r in rooms)]
     pts = [cfg.start_pose[:2], *cfg.waypoints_m]
     for i, p in enumerate(pts):
         where = "robot.start" if i == 0 else f"trajectory.waypoints_cm[{i - 1}]"
         q = Point(p)
-        if any(r.exterior.distance(q) < 1e-9 or not r.contains(q) for r in rooms) or any(pl.contains(q) for pl in pillars):
+        if (rooms and not any(r.contains(q) for r in rooms)) or any(pl.contains(q) for pl in pillars):
             raise ConfigError(f"{cfg.source}: {where}: ({p[0] * 100:g}, {p[1] * 100:g}) cm is unreachable: "
                               "not in the room's free space")
         if solid.distance(q) < cfg.robot_radius_m:
@@ -447,11 +448,12 @@ def _position(pose, d: RoomDetection, offset_m) -> np.ndarray:
 
 
 # -- running and replaying -----------------------------------------------------------------------
-def _scan_record(step: Step, plan_: ScanPlan) -> dict:
+def _scan_record(step: Step, plan_: ScanPlan, odometry_pose=None) -> dict:
     from .sessionlog import encode_mv
 
     return {"record": "scan", "index": step.index, "time_s": round(step.time_s, 6),
             "odometry": [float(v) for v in step.odometry],
+            "odometry_pose": None if odometry_pose is None else [float(v) for v in odometry_pose],
             "true_pose": None if step.true_pose is None else [float(v) for v in step.true_pose],
             "start_mdeg": plan_.start_mdeg, "step_mdeg": plan_.step_mdeg, "count": plan_.count,
             "n_sensors": int(step.scan.intensity_v.shape[0]),
@@ -538,17 +540,19 @@ def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | Non
     steps: list[Step] = []
     writer = LogWriter(log_path) if log_path is not None else None
     t0 = time.perf_counter()
+    odo_pose = cfg.start_pose.copy()         # dead reckoning: lets a replay bridge a lost scan
     try:
         if writer:
             writer.write(header_record(cfg, rig.info, cfg.seed), sync=True)
         for k in range(len(moves) + 1):
             odo = np.zeros(3) if k == 0 else rig.drive(moves[k - 1])
+            odo_pose = compose(odo_pose, odo)
             reading = rig.scan(sp.start_mdeg, sp.step_mdeg, sp.count)
             truth = getattr(rig, "true_pose", None)
             step = session.step(odo, reading, truth, time.perf_counter() - t0)
             steps.append(step)
             if writer:
-                writer.write(_scan_record(step, sp), sync=True)
+                writer.write(_scan_record(step, sp, odo_pose), sync=True)
                 writer.write(_detections_record(step))
             if on_step:
                 on_step(step)
@@ -582,7 +586,7 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
     detector = detector or build_detector(cfg, progress)
     session = Session(cfg, detector)
     steps = []
-    last = None
+    last, last_pose = None, None
     for rec in reader.records():
         if rec.get("record") != "scan":
             continue
@@ -602,10 +606,10 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
             continue
         if (rec["start_mdeg"], rec["step_mdeg"], count) != (cfg.scan.start_mdeg, cfg.scan.step_mdeg, cfg.scan.count):
             raise ConfigError(f"{log_path}: scan {index} has other table angles than the session's scan settings")
-        if last is not None and index != last + 1:
-            # a lost scan: carry its odometry? it is lost with it; the pose estimate takes the gap
-            pass
-        last = index
+        here = rec.get("odometry_pose")
+        if last is not None and index != last + 1 and here is not None and last_pose is not None:
+            odo = _between(np.asarray(last_pose, float), np.asarray(here, float))   # bridge lost scans
+        last, last_pose = index, here
         step = session.step(odo, ScanReading(angles, mean, std), true_pose, float(rec.get("time_s", 0.0)))
         steps.append(step)
         if on_step:
@@ -613,6 +617,13 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
     if progress and steps:
         progress(len(steps), len(steps), "replay")
     return cfg, steps, detector, reader.skipped
+
+
+def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The move u, in a's frame, with a (+) u = b."""
+    d = b[:2] - a[:2]
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], (b[2] - a[2] + math.pi) % (2 * math.pi) - math.pi])
 
 
 def dataclasses_replace(obj, **changes):

@@ -92,8 +92,6 @@ def test_a_bad_session_config_is_one_line_naming_the_key(overrides, words):
 
 
 @pytest.mark.parametrize("start", [[270, 140], [450, 40]])
-@pytest.mark.xfail(strict=True, reason="session._check_trajectory takes the free space to be whichever polygons "
-                   "contain robot.start, so a start inside the pillar or outside the room is accepted")
 def test_a_start_inside_the_pillar_or_outside_the_room_is_unreachable(start):
     text = config_error([f"robot.start.position_cm={start}", f"trajectory.waypoints_cm=[{start}]"])
     assert "robot.start" in text and "unreachable" in text
@@ -212,8 +210,6 @@ def test_a_log_cut_inside_a_scan_replays_every_complete_scan(live, detector, tmp
     same_maps(steps[index - 1].landmarks, again[-1].landmarks)
 
 
-@pytest.mark.xfail(strict=True, reason="a damaged scan record loses its odometry increment with it: the replayed "
-                   "pose stays a whole step (~15 cm) behind for the rest of the session")
 def test_a_damaged_scan_in_the_middle_costs_its_scan_not_the_robots_position(live, detector, tmp_path):
     steps, log = live
     data = bytearray(log.read_bytes())
