@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from irmap_robot.wire import (MAX_LINE_BYTES, Line, SequenceCheck, WireError, crc16, encode, encode_reading,
+from irmap_robot.wire import (MAX_LINE_BYTES, Line, Reading, SequenceCheck, WireError, crc16, encode, encode_reading,
                               parse, parse_reading)
 
 
@@ -58,12 +58,13 @@ def test_encode_refuses_what_has_no_wire_form():
 
 
 def test_readings_round_trip_in_millidegrees_and_millivolts():
-    raw = encode_reading(5, 42, math.radians(-12.345), [3.2104, 0.0], [0.0123, 0.0])
-    index, angle, mean, std = parse_reading(parse(raw), 2)
-    assert index == 42 and angle == pytest.approx(math.radians(-12.345), abs=math.radians(0.0005))
-    assert mean == pytest.approx([3.210, 0.0]) and std == pytest.approx([0.012, 0.0])
+    raw = encode_reading(5, 9, 42, math.radians(-12.345), [3.2104, 0.0], [0.0123, 0.0])
+    r = parse_reading(parse(raw), 2)
+    assert r == Reading(9, 42, -12345, (3210, 0), (12, 0))
     with pytest.raises(WireError):
         parse_reading(parse(raw), 1)
+    with pytest.raises(WireError):
+        parse_reading(parse(encode(1, "R", 0, 3, 0, 5, 5)), 1)        # scan ids start at 1
 
 
 def test_sequence_check_counts_lost_and_repeated_lines_across_the_wrap():

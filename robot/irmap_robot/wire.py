@@ -22,13 +22,14 @@ import binascii
 import math
 import re
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 __all__ = ["Line", "WireError", "encode", "parse", "crc16", "SequenceCheck", "MAX_LINE_BYTES",
-           "PROTOCOL_VERSION", "encode_reading", "parse_reading", "SEQ_MODULO"]
+           "PROTOCOL_VERSION", "Reading", "encode_reading", "parse_reading", "SEQ_MODULO"]
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_LINE_BYTES = 256
 SEQ_MODULO = 65536
 _VERB = re.compile(r"[A-Z]+\??")
@@ -89,10 +90,9 @@ def parse(raw: bytes) -> Line:
     body, star, crc = s.rpartition(" *")
     if not star or len(crc) != 4:
         raise WireError("line has no ' *XXXX' checksum")
-    try:
-        want = int(crc, 16)
-    except ValueError:
-        raise WireError(f"checksum {crc!r} is not hex") from None
+    if any(c not in "0123456789ABCDEF" for c in crc):
+        raise WireError(f"checksum {crc!r} is not upper-case hex")
+    want = int(crc, 16)
     if crc16(body.encode("ascii") + b" ") != want:
         raise WireError("checksum mismatch")
     words = body.split(" ")
@@ -142,26 +142,35 @@ class SequenceCheck:
         self.last = None
 
 
-def encode_reading(seq: int, index: int, angle_rad: float, mean_v, std_v) -> bytes:
-    """``R <index> <angle_mdeg> <mean_mV>... <std_mV>...``: one table position, every sensor."""
+class Reading(NamedTuple):
+    """One ``R`` line, in the wire's integers: mean_mv and std_mv have one value per sensor."""
+
+    scan_id: int
+    index: int
+    angle_mdeg: int
+    mean_mv: tuple[int, ...]
+    std_mv: tuple[int, ...]
+
+
+def encode_reading(seq: int, scan_id: int, index: int, angle_rad: float, mean_v, std_v) -> bytes:
+    """``R <scan_id> <index> <angle_mdeg> <mean_mV>... <std_mV>...``: one table position, every sensor."""
     mean_v, std_v = np.atleast_1d(mean_v), np.atleast_1d(std_v)
     if mean_v.shape != std_v.shape:
         raise ValueError("mean and std must have one value per sensor")
     values = [int(round(math.degrees(angle_rad) * 1000))]
     values += [int(round(v * 1000)) for v in mean_v] + [int(round(v * 1000)) for v in std_v]
-    return encode(seq, "R", int(index), *values)
+    return encode(seq, "R", int(scan_id), int(index), *values)
 
 
-def parse_reading(line: Line, n_sensors: int) -> tuple[int, float, np.ndarray, np.ndarray]:
-    """(index, angle_rad, mean_v (s,), std_v (s,)) from an ``R`` line."""
-    if line.verb != "R" or len(line.args) != 2 + 2 * n_sensors:
-        raise WireError(f"expected an R line with {2 + 2 * n_sensors} values, got {line.verb} with {len(line.args)}")
+def parse_reading(line: Line, n_sensors: int) -> Reading:
+    """The :class:`Reading` of an ``R`` line with ``n_sensors`` sensors."""
+    if line.verb != "R" or len(line.args) != 3 + 2 * n_sensors:
+        raise WireError(f"expected an R line with {3 + 2 * n_sensors} values, got {line.verb} with {len(line.args)}")
     try:
         nums = [int(a) for a in line.args]
     except ValueError:
         raise WireError("an R line holds integers only") from None
-    index, mdeg = nums[0], nums[1]
-    mv = np.array(nums[2:], dtype=float) / 1000.0
-    if index < 0 or np.any(mv < 0):
-        raise WireError("negative index or voltage in an R line")
-    return index, math.radians(mdeg / 1000.0), mv[:n_sensors], mv[n_sensors:]
+    scan_id, index, mdeg, mv = nums[0], nums[1], nums[2], nums[3:]
+    if scan_id < 1 or index < 0 or min(mv) < 0:
+        raise WireError("a non-positive scan id, or a negative index or voltage, in an R line")
+    return Reading(scan_id, index, mdeg, tuple(mv[:n_sensors]), tuple(mv[n_sensors:]))
