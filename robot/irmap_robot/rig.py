@@ -8,7 +8,7 @@ line give the same numbers:
 
 - table angles: whole millidegrees (``scan(start_mdeg, step_mdeg, count)``);
 - readings: whole millivolts (mean and standard deviation of each position's samples);
-- odometry: whole micrometres and microradians.
+- odometry, and the drive commands: whole micrometres and microradians.
 
 Frames: the robot's pose is ``(x_m, y_m, heading_rad)`` in the world frame; an odometry
 increment ``(dx_m, dy_m, dtheta_rad)`` is in the robot's frame at the start of the move; the
@@ -134,7 +134,7 @@ class SimulatedRig:
         return compose(self.true_pose if pose is None else pose, (*self.info.table_offset_m, 0.0))
 
     def drive(self, u) -> np.ndarray:
-        u = np.asarray(u, dtype=float)
+        u = quantise_odometry(u)                  # the command as the wire carries it, too
         self.true_pose = compose(self.true_pose, u)
         noise = self._odo_rng.multivariate_normal(np.zeros(3), self.odometry.covariance(u))
         return quantise_odometry(u + noise)
