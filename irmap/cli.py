@@ -123,6 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
     fig.add_argument("--out", metavar="DIR", default="docs/figures", help="output folder (default docs/figures)")
     fig.add_argument("--seed", type=_seed, default=0)
     _add_config_options(fig)
+
+    from .rigtools import add_commands
+
+    add_commands(sub, _add_config_options)
     return parser
 
 
@@ -298,12 +302,16 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from irmap_robot.config import ConfigError
 
+    from irmap_robot.driver import RigError
+
+    from . import rigtools
     from .dataset import DatasetError
 
     try:
         return {"simulate": _cmd_simulate, "ranges": _cmd_ranges, "figures": _cmd_figures,
-                "classify": _cmd_classify, "evaluate": _cmd_evaluate}[args.command](args)
-    except (ConfigError, DatasetError, ConfigErrorForCli) as exc:
+                "classify": _cmd_classify, "evaluate": _cmd_evaluate, "emulate": rigtools.run_emulate,
+                "calibrate": rigtools.run_calibrate}[args.command](args)
+    except (ConfigError, DatasetError, ConfigErrorForCli, RigError, rigtools.ToolError) as exc:
         print(f"irmap: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:              # the reader went away (| head): not an error
