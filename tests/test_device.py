@@ -114,6 +114,10 @@ def test_a_scan_streams_each_position_then_ok_and_resumes_from_an_index():
     assert lines[-1].args == ("1", "7", "5")
     again = h.send("SCAN", 7, -1000, 250, 5, 2, 4)              # resume positions 2 and 3
     assert [wire.parse_reading(ln, 2).index for ln in again[:-1]] == [2, 3]
+    resent = h.send("RESEND", 7, 4, 0)                         # or just the ones missing
+    assert [wire.parse_reading(ln, 2).index for ln in resent[:-1]] == [4, 0] and resent[-1].args[1:] == ("7", "2")
+    assert resent[0] == wire.parse(wire.encode_reading(resent[0].seq, 7, 4, np.radians(0.0), [1.004, 2.004], [0.003, 0.004]))
+    assert h.send("RESEND", 8, 1)[0].args[1] == str(device.E_RANGE)     # not the current scan
     assert h.board.begun == [7]                                # the same scan: not begun again
     assert h.send("SCAN", 7, -1000, 300, 5, 0, 5)[0].verb == "ERR"   # an id reused with other angles
     seqs = [ln.seq for ln in lines + again]
@@ -171,10 +175,15 @@ def test_bad_arguments_get_err_with_the_reason():
         assert all(w.isascii() for w in line.args)
 
 
-def test_the_module_keeps_to_what_micropython_has():
+def test_the_module_keeps_to_what_micropython_has(monkeypatch):
     tree = ast.parse(inspect.getsource(device))
     imports = [n for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom))]
-    assert imports == []
+    assert [(n.module, [a.name for a in n.names]) for n in imports] == [("binascii", ["crc_hqx"])]
+    assert isinstance(tree.body[[isinstance(n, ast.Try) for n in tree.body].index(True)], ast.Try)
+    monkeypatch.setattr(device, "_crc_hqx", None)             # MicroPython's path: the table
+    assert crc16(b"123456789") == 0x29B1
+    assert encode_line(7, "MOVE", [1500]) == wire.encode(7, "MOVE", 1500)
+    assert parse_line(wire.encode(9, "R", 1, 2, 3, 4, 5)) == (9, "R", ["1", "2", "3", "4", "5"])
     assert not [n for n in ast.walk(tree) if isinstance(n, (ast.JoinedStr, ast.AnnAssign))]
     assert not [n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef) and (n.returns or any(
         a.annotation for a in n.args.args))]

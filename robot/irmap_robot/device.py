@@ -28,6 +28,7 @@ MAX_ANGLE_MDEG = 360000        # |table angle| commanded
 MAX_DRIVE_UM = 10000000        # |dx|, |dy| of one DRIVE: 10 m
 MAX_DRIVE_URAD = 7000000       # |dtheta| of one DRIVE: a little over 2 pi
 MAX_ID = 2147483647            # scan ids and drive tokens: 1 .. 2**31 - 1
+MAX_RESEND = 24                # indices in one RESEND (the line stays under 256 bytes)
 
 # error codes (ERR <cmd_seq> <code> <text...>)
 E_UNKNOWN = 1
@@ -50,10 +51,16 @@ def _crc_table():
 
 
 _CRC_TABLE = _crc_table()
+try:                           # CPython's C version; MicroPython's binascii lacks it
+    from binascii import crc_hqx as _crc_hqx
+except ImportError:
+    _crc_hqx = None
 
 
 def crc16(data, crc=0xFFFF):
     """CRC-16/CCITT-FALSE (``crc16(b"123456789") == 0x29B1``)."""
+    if _crc_hqx is not None:
+        return _crc_hqx(data, crc)
     t = _CRC_TABLE
     for b in data:
         crc = ((crc << 8) & 0xFFFF) ^ t[(crc >> 8) ^ b]
@@ -221,7 +228,7 @@ class Device:
         self.angle_mdeg = 0
         self.samples = 0
         self.mask = (1 << hw.n_sensors) - 1
-        self.scan = None            # [cmd_seq, scan_id, start, step, count, next, stop]
+        self.scan = None            # [cmd_seq, scan_id, indices (a range or list), position in them]
         self._scan_params = None    # [start, step, count] of scan nv[4], if begun since boot
         self.bad_lines = 0
         self.lost_lines = 0
@@ -229,7 +236,8 @@ class Device:
         nv = hw.nv_load()
         self.nv = list(nv) if nv else [0, 0, 0, 0, 0]
         self._handlers = {"ID?": self._id, "CFG": self._cfg, "HOME": self._home, "MOVE": self._move,
-                          "SCAN": self._scan, "DRIVE": self._drive, "STATUS?": self._status,
+                          "SCAN": self._scan, "RESEND": self._resend, "DRIVE": self._drive,
+                          "STATUS?": self._status,
                           "STOP": self._stop}
 
     # -- output ---------------------------------------------------------------------------
@@ -345,7 +353,21 @@ class Device:
             self._scan_params = params
             self.nv[4] = scan_id
             self.hw.nv_store(self.nv)
-        self.scan = [seq, scan_id, start, step, count, first, stop]
+        self.scan = [seq, scan_id, range(first, stop), 0]
+        return None
+
+    def _resend(self, seq, args):
+        if len(args) < 2 or len(args) > MAX_RESEND + 1:
+            raise DeviceError(E_ARGUMENT, "RESEND takes a scan id and 1 to " + str(MAX_RESEND) + " indices")
+        nums = _ints(args, len(args), "RESEND")
+        scan_id, indices = nums[0], nums[1:]
+        if scan_id != self.nv[4] or self._scan_params is None:
+            raise DeviceError(E_RANGE, "scan " + str(scan_id) + " is not the current scan")
+        for i in indices:
+            _within(i, 0, self._scan_params[2] - 1, "index")
+        if not self.homed:
+            raise DeviceError(E_NOT_HOMED, "table not homed")
+        self.scan = [seq, scan_id, indices, 0]
         return None
 
     def _drive(self, seq, args):
@@ -374,7 +396,7 @@ class Device:
         s = self.scan
         if s is None:
             return False
-        cmd_seq, scan_id, index = s[0], s[1], s[5]
+        cmd_seq, scan_id, index = s[0], s[1], s[2][s[3]]
         try:
             reached, means, stds = self.hw.read(index)
         except DeviceError as exc:
@@ -388,9 +410,9 @@ class Device:
                 if self.mask >> k & 1:
                     values.append(int(part[k]))
         self.send("R", values)
-        s[5] = index + 1
-        if s[5] >= s[6]:
+        s[3] += 1
+        if s[3] >= len(s[2]):
             self.scan = None
-            self.send("OK", [cmd_seq, scan_id, s[6]])
+            self.send("OK", [cmd_seq, scan_id, s[3]])
             return False
         return True

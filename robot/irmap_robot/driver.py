@@ -38,6 +38,7 @@ __all__ = ["SerialRig", "RigError", "RigTimeout", "RigDisconnected", "RigRefused
 _POLL_S = 0.05             # one read's wait; the deadlines are kept here, not by pyserial
 _MAX_ID = 2147483647
 _E_NOT_HOMED = "7"
+_MAX_RESEND = 24           # indices in one RESEND (device.MAX_RESEND)
 
 
 class RigError(RuntimeError):
@@ -204,14 +205,23 @@ class SerialRig:
             got[r.index] = True
             return True
 
-        def args():
-            missing = np.flatnonzero(~got)
-            lo, hi = int(missing[0]), int(missing[-1]) + 1
-            if lo > 0 or hi < count:
-                self.stats["resumes"] += 1
-            return sid, start_mdeg, step_mdeg, count, lo, hi
+        resend = [True]                 # RESEND works while the device still knows the scan
 
-        self._command("SCAN", args, timeout_s=self.timeout_s, on_line=on_line, done=got.all)
+        def request():
+            missing = np.flatnonzero(~got)
+            if missing.size < count:
+                self.stats["resumes"] += 1
+                if resend[0] and missing.size <= _MAX_RESEND:
+                    return "RESEND", (sid, *(int(i) for i in missing))
+            return "SCAN", (sid, start_mdeg, step_mdeg, count, int(missing[0]), int(missing[-1]) + 1)
+
+        def refused(line: Line) -> bool:
+            if line.args[1:2] == ("6",) and resend[0]:     # the device reset: resume with SCAN
+                resend[0] = False
+                return True
+            return False
+
+        self._command("SCAN", request, timeout_s=self.timeout_s, on_line=on_line, done=got.all, refused=refused)
         return ScanReading(np.radians(angle / 1000.0), mean.T / 1000.0, std.T / 1000.0)
 
     def status(self) -> dict:
@@ -297,14 +307,17 @@ class SerialRig:
     # -- commands -------------------------------------------------------------------------
     def _command(self, verb: str, args: Callable[[], tuple], *, timeout_s: float,
                  on_line: Callable[[Line], bool] | None = None, done: Callable[[], bool] | None = None,
-                 init: bool = False) -> Line | None:
+                 refused: Callable[[Line], bool] | None = None, init: bool = False) -> Line | None:
         """Send ``verb`` until its final reply (returned), or until ``done()`` (then None).
 
-        ``on_line`` gets the streamed R lines and says whether one was new (progress, which
-        renews the deadline and the retries). Timeouts and bad replies are retried with
-        ``args()`` evaluated afresh; a lost port is reconnected; a device reset re-initialises
-        it first (unless this is one of the initialising commands)."""
+        ``args()`` gives the arguments, evaluated afresh for each attempt; for a SCAN it gives
+        ``(verb, args)``, the verb SCAN or RESEND. ``on_line`` gets the streamed R lines and
+        says whether one was new (progress, which renews the deadline and the retries);
+        ``refused(line)`` may take an ERR as a reason to try again. Timeouts and bad replies
+        are retried; a lost port is reconnected; a device reset re-initialises it first
+        (unless this is one of the initialising commands)."""
         final = {"ID?": "ID", "STATUS?": "STATUS"}.get(verb, "OK")
+        name = verb
         sent: set[int] = set()
         attempts = 0
         while True:
@@ -312,7 +325,10 @@ class SerialRig:
                 self._init()
             progress = interrupted = False
             try:
-                sent.add(self._send(verb, *args()))
+                a = args()
+                if verb == "SCAN":
+                    name, a = a
+                sent.add(self._send(name, *a))
                 deadline = time.monotonic() + timeout_s
                 while True:
                     line = self._receive(deadline)
@@ -334,8 +350,9 @@ class SerialRig:
                         self.stats["stale_lines"] += 1
                         continue
                     if line.verb == "ERR":
-                        self._refused(verb, line)
-                        interrupted = True          # not homed: home, then again
+                        if not (refused is not None and refused(line)):
+                            self._refused(name, line)   # raises, unless not homed: home, then again
+                        interrupted = True
                         break
                     if done is None:
                         return line

@@ -169,6 +169,7 @@ class Emulator:
         self._rng = {k: np.random.default_rng(s) for k, s in
                      zip(("corrupt", "drop", "garbage", "stall", "reset", "disconnect"), streams)}
         self._next = {k: self._schedule(k, 0) for k in ("stall", "reset", "disconnect")}
+        self._forced: set[str] = set()
         if link is None:
             self._tmpdir = tempfile.mkdtemp(prefix="irmap-rig-")
             link = os.path.join(self._tmpdir, "tty")
@@ -206,6 +207,13 @@ class Emulator:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+    def inject(self, kind: str) -> None:
+        """Make one ``stall``, ``reset`` or ``disconnect`` happen at the next output line
+        (besides the scheduled ones), e.g. at chosen points of a soak test."""
+        if kind not in self._next:
+            raise ValueError(f"unknown fault {kind!r}; expected stall, reset or disconnect")
+        self._forced.add(kind)
 
     def set_rig(self, rig) -> None:
         """Put another simulated rig behind the device (a new world, for instance)."""
@@ -265,7 +273,9 @@ class Emulator:
                 if len(rx) > 4 * device.MAX_LINE_BYTES:     # no newline: let the device discard it
                     self.device.feed(rx)
                     rx = b""
-            if dev is self.device and dev.busy():
+            for _ in range(16):                 # a few positions between looks at the input
+                if dev is not self.device or not dev.busy():
+                    break
                 dev.step()
 
     def _in(self, line: bytes) -> None:
@@ -293,6 +303,10 @@ class Emulator:
         return window_start + int(self._rng[kind].integers(0, every))
 
     def _due(self, kind: str, n: int) -> bool:
+        if kind in self._forced:
+            self._forced.discard(kind)
+            self.counts[kind + "s"] += 1
+            return True
         if self._next[kind] != n:
             return False
         every = getattr(self.faults, f"{kind}_every")
@@ -330,12 +344,10 @@ class Emulator:
         view = memoryview(data)
         while view and not self._halt.is_set() and self._master >= 0:
             try:
-                if not select.select([], [self._master], [], 0.05)[1]:
-                    continue
                 k = os.write(self._master, view)
                 view = view[k:]
             except (BlockingIOError, InterruptedError):
-                continue
+                select.select([], [self._master], [], 0.05)     # the host is not reading: wait
             except OSError:
                 return
 
