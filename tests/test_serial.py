@@ -70,7 +70,8 @@ def test_a_faulty_line_loses_nothing_and_repeats_nothing(plane_world, sensor):
     bursts, 2 stalls, 2 device resets and 2 disconnects; every number as without faults."""
     n = 30
     plan = moves(n, 1)
-    want = run_session(make_rig(plane_world, sensor), n, plan)
+    reference = make_rig(plane_world, sensor)
+    want = run_session(reference, n, plan)
     lines = n * 404
     faults = Faults(corrupt_rate=0.05, drop_rate=0.01, garbage_rate=0.005, stall_s=0.4, stall_every=lines // 2,
                     reset_every=lines // 2, disconnect_every=lines // 2, disconnect_s=0.3)
@@ -79,6 +80,7 @@ def test_a_faulty_line_loses_nothing_and_repeats_nothing(plane_world, sensor):
             got = run_session(rig, n, plan)
             stats = dict(rig.stats)
         counts = dict(emu.counts)
+        assert np.array_equal(emu.hardware.rig.true_pose, reference.true_pose)     # no move made twice
     assert_same(got, want)
     assert counts["corrupted"] > 100 and counts["dropped"] > 20 and counts["garbage"] > 5
     assert counts["stalls"] >= 2 and counts["resets"] >= 2 and counts["disconnects"] >= 2

@@ -28,7 +28,7 @@ MAX_ANGLE_MDEG = 360000        # |table angle| commanded
 MAX_DRIVE_UM = 10000000        # |dx|, |dy| of one DRIVE: 10 m
 MAX_DRIVE_URAD = 7000000       # |dtheta| of one DRIVE: a little over 2 pi
 MAX_ID = 2147483647            # scan ids and drive tokens: 1 .. 2**31 - 1
-MAX_RESEND = 24                # indices in one RESEND (the line stays under 256 bytes)
+MAX_RESEND = 32                # indices in one RESEND (the line stays under 256 bytes)
 
 # error codes (ERR <cmd_seq> <code> <text...>)
 E_UNKNOWN = 1

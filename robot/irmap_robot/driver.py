@@ -38,7 +38,7 @@ __all__ = ["SerialRig", "RigError", "RigTimeout", "RigDisconnected", "RigRefused
 _POLL_S = 0.05             # one read's wait; the deadlines are kept here, not by pyserial
 _MAX_ID = 2147483647
 _E_NOT_HOMED = "7"
-_MAX_RESEND = 24           # indices in one RESEND (device.MAX_RESEND)
+_MAX_RESEND = 32           # indices in one RESEND (device.MAX_RESEND)
 
 
 class RigError(RuntimeError):
@@ -209,11 +209,14 @@ class SerialRig:
 
         def request():
             missing = np.flatnonzero(~got)
+            lo, hi = int(missing[0]), int(missing[-1]) + 1
             if missing.size < count:
                 self.stats["resumes"] += 1
-                if resend[0] and missing.size <= _MAX_RESEND:
-                    return "RESEND", (sid, *(int(i) for i in missing))
-            return "SCAN", (sid, start_mdeg, step_mdeg, count, int(missing[0]), int(missing[-1]) + 1)
+                # a few positions, or many scattered ones: name them (a batch at a time);
+                # a long run of them (a stream cut off): resume the range
+                if resend[0] and (missing.size <= _MAX_RESEND or hi - lo > 2 * missing.size):
+                    return "RESEND", (sid, *(int(i) for i in missing[:_MAX_RESEND]))
+            return "SCAN", (sid, start_mdeg, step_mdeg, count, lo, hi)
 
         def refused(line: Line) -> bool:
             if line.args[1:2] == ("6",) and resend[0]:     # the device reset: resume with SCAN
