@@ -2,7 +2,7 @@
 
 On disk a dataset is two files side by side (``docs/formats.md`` is the specification):
 ``NAME.npz`` holds the arrays, ``NAME.json`` the metadata. Simulated protocols write it, a
-real capture (the serial rig's calibration, still to come) will write it, and classification
+real capture (`irmap calibrate`, from a serial rig) writes it, and classification
 reads it.
 
 Arrays (SI units, rows are scans):
