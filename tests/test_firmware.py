@@ -109,3 +109,16 @@ def test_the_device_loop_answers_over_a_pipe(fw, monkeypatch):
     assert [wire.parse_reading(ln, 2).angle_mdeg for ln in lines[3:6]] == [0, 900, 1800]
     os.close(r)
     os.close(w)
+
+
+@pytest.mark.parametrize("path", [MAIN, MAIN.parents[1] / "irmap_robot" / "device.py"])
+def test_micropythons_compiler_accepts_the_firmware(path, tmp_path):
+    """mpy-cross is MicroPython's own compiler: what it rejects would not load on the Pico."""
+    pytest.importorskip("mpy_cross")
+    import subprocess
+
+    src = tmp_path / path.name
+    src.write_bytes(path.read_bytes())
+    done = subprocess.run([sys.executable, "-m", "mpy_cross", str(src)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert src.with_suffix(".mpy").stat().st_size > 1000

@@ -228,7 +228,7 @@ class Device:
         self.angle_mdeg = 0
         self.samples = 0
         self.mask = (1 << hw.n_sensors) - 1
-        self.scan = None            # [cmd_seq, scan_id, indices (a range or list), position in them]
+        self.scan = None            # [cmd_seq, scan_id, index list or None, next, end, sent]
         self._scan_params = None    # [start, step, count] of scan nv[4], if begun since boot
         self.bad_lines = 0
         self.lost_lines = 0
@@ -353,7 +353,7 @@ class Device:
             self._scan_params = params
             self.nv[4] = scan_id
             self.hw.nv_store(self.nv)
-        self.scan = [seq, scan_id, range(first, stop), 0]
+        self.scan = [seq, scan_id, None, first, stop, 0]
         return None
 
     def _resend(self, seq, args):
@@ -367,7 +367,7 @@ class Device:
             _within(i, 0, self._scan_params[2] - 1, "index")
         if not self.homed:
             raise DeviceError(E_NOT_HOMED, "table not homed")
-        self.scan = [seq, scan_id, indices, 0]
+        self.scan = [seq, scan_id, indices, 0, len(indices), 0]
         return None
 
     def _drive(self, seq, args):
@@ -396,7 +396,8 @@ class Device:
         s = self.scan
         if s is None:
             return False
-        cmd_seq, scan_id, index = s[0], s[1], s[2][s[3]]
+        cmd_seq, scan_id = s[0], s[1]
+        index = s[3] if s[2] is None else s[2][s[3]]
         try:
             reached, means, stds = self.hw.read(index)
         except DeviceError as exc:
@@ -411,8 +412,9 @@ class Device:
                     values.append(int(part[k]))
         self.send("R", values)
         s[3] += 1
-        if s[3] >= len(s[2]):
+        s[5] += 1
+        if s[3] >= s[4]:
             self.scan = None
-            self.send("OK", [cmd_seq, scan_id, s[3]])
+            self.send("OK", [cmd_seq, scan_id, s[5]])
             return False
         return True
