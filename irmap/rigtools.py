@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import threading
 from collections.abc import Callable
@@ -139,6 +140,10 @@ def run_emulate(args, stop: threading.Event | None = None) -> int:
         what = f"a {args.target} at {args.range_cm:g} cm"
     emu = Emulator(factory, faults, seed=args.seed or 0, link=args.link)
     stop = stop or threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        # SIGTERM (kill, a service manager) and SIGINT (Ctrl-C; ignored in background jobs)
+        # stop it cleanly: the port's path is removed
+        signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
     with emu:
         print(f"irmap emulate: the rig ({what}) is on {emu.port}", flush=True)
         print(f"  connect with: irmap run --config <a config with rig: {{port: {emu.port}}}>", flush=True)
