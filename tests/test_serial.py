@@ -172,3 +172,42 @@ def test_from_config_reads_the_rig_section_strictly(plane_world, sensor, tmp_pat
         assert again.status()["last_scan_id"] == 2
         again.close()
     assert "SCAN" in (tmp_path / "spy.txt").read_text()
+
+
+def test_a_socket_url_reaches_the_rig_through_a_network_bridge(plane_world, sensor):
+    """socket://: a TCP server that relays bytes to and from the emulator's port (a
+    serial-to-network bridge in miniature)."""
+    import socket
+    import threading
+
+    import serial
+
+    with Emulator(lambda: make_rig(plane_world, sensor)) as emu:
+        server = socket.create_server(("127.0.0.1", 0))
+        port = server.getsockname()[1]
+        halt = threading.Event()
+
+        def bridge():
+            conn, _ = server.accept()
+            conn.settimeout(0.05)
+            with serial.Serial(emu.port, timeout=0.05) as ser, conn:
+                while not halt.is_set():
+                    try:
+                        data = conn.recv(4096)
+                        if not data:
+                            break
+                        ser.write(data)
+                    except TimeoutError:
+                        pass
+                    out = ser.read(max(1, ser.in_waiting))
+                    if out:
+                        conn.sendall(out)
+
+        t = threading.Thread(target=bridge, daemon=True)
+        t.start()
+        with SerialRig(f"socket://127.0.0.1:{port}", timeout_s=1.0) as rig:
+            got = rig.scan(*SCAN)
+        halt.set()
+        t.join()
+        server.close()
+    assert np.array_equal(got.intensity_v, make_rig(plane_world, sensor).scan(*SCAN).intensity_v)
