@@ -56,6 +56,13 @@ def _seconds(text: str) -> float:
     return v
 
 
+def _timeout(text: str) -> float:
+    v = _seconds(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected seconds > 0, got {text!r}")
+    return v
+
+
 def add_commands(sub, add_config_options: Callable[[argparse.ArgumentParser], None]) -> None:
     """Register ``emulate`` and ``calibrate`` on the CLI's subparsers."""
     emu = sub.add_parser("emulate", help="run the rig's device emulator on a pseudo-terminal",
@@ -97,7 +104,7 @@ def add_commands(sub, add_config_options: Callable[[argparse.ArgumentParser], No
     cal.add_argument("--max-cm", type=float, help="farthest range of every type (default: each type's simulated limit)")
     cal.add_argument("--types", default="plane,corner,edge,cylinder", help="comma-separated target types")
     cal.add_argument("--seed", type=_count, default=0, help="--fixture only: seed of the emulated physics")
-    cal.add_argument("--timeout-s", type=float, default=2.0, help="--port only: the driver's timeout (default 2)")
+    cal.add_argument("--timeout-s", type=_timeout, default=2.0, help="--port only: the driver's timeout (default 2)")
     add_config_options(cal)
 
 
