@@ -3,13 +3,11 @@ machine/micropython modules: table steps, A/D scaling, the base's odometry, and 
 device loop over a pipe."""
 
 import importlib.util
-import math
 import os
 import sys
 import types
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from irmap_robot import device, wire

@@ -7,7 +7,6 @@ import threading
 import time
 
 import numpy as np
-import pytest
 
 from irmap.cli import main
 from irmap.dataset import load

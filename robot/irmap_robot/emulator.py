@@ -40,7 +40,6 @@ import threading
 import time
 import tty
 from dataclasses import dataclass, fields
-from pathlib import Path
 
 import numpy as np
 
