@@ -148,6 +148,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output file (nav2: the .yaml; its .pgm is written beside it)")
     exp.add_argument("--resolution-cm", type=_positive, default=5.0, help="nav2 cell size (default 5 cm)")
     exp.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+
+    from .rigtools import add_commands
+
+    add_commands(sub, _add_config_options)
     return parser
 
 
@@ -494,14 +498,18 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from irmap_robot.config import ConfigError
 
+    from irmap_robot.driver import RigError
+
+    from . import rigtools
     from .dataset import DatasetError
     from .sessionlog import LogError
 
     try:
         return {"simulate": _cmd_simulate, "ranges": _cmd_ranges, "figures": _cmd_figures,
                 "classify": _cmd_classify, "evaluate": _cmd_evaluate, "run": _cmd_run, "replay": _cmd_replay,
-                "export": _cmd_export}[args.command](args)
-    except (ConfigError, DatasetError, ConfigErrorForCli, LogError) as exc:
+                "export": _cmd_export, "emulate": rigtools.run_emulate,
+                "calibrate": rigtools.run_calibrate}[args.command](args)
+    except (ConfigError, DatasetError, ConfigErrorForCli, LogError, RigError, rigtools.ToolError) as exc:
         print(f"irmap: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:              # the reader went away (| head): not an error
