@@ -79,7 +79,7 @@ from shapely.geometry import LineString, Point
 from shapely.ops import unary_union
 
 from irmap_robot.config import ConfigError, Section, default_config_path, load_yaml
-from irmap_robot.rig import OdometryNoise, SimulatedRig, compose, scan_angles_rad
+from irmap_robot.rig import OdometryNoise, SimulatedRig, compose, quantise_odometry, scan_angles_rad
 from irmap_robot.sensor import SensorConfig, load_sensor_config
 from irmap_robot.world import TARGET_TYPES, TargetSet, World, load_targets, world_from_config
 
@@ -319,7 +319,8 @@ def _check_trajectory(cfg: SessionConfig, root: Section) -> None:
 def plan(cfg: SessionConfig) -> list[np.ndarray]:
     """The moves (robot frame) of the session: at each waypoint a turn towards the next one,
     then equal straight steps of at most ``step_m``. The robot scans before the first move
-    and after every move."""
+    and after every move. Moves are in whole micrometres and microradians, as the wire
+    carries them, so a serial rig drives exactly what the simulated one does."""
     moves = []
     pose = cfg.start_pose.copy()
     for target in cfg.waypoints_m:
@@ -330,11 +331,11 @@ def plan(cfg: SessionConfig) -> list[np.ndarray]:
         turn = math.atan2(d[1], d[0]) - pose[2]
         turn = (turn + math.pi) % (2 * math.pi) - math.pi
         if abs(turn) > 1e-9:
-            moves.append(np.array([0.0, 0.0, turn]))
+            moves.append(quantise_odometry([0.0, 0.0, turn]))
             pose = compose(pose, moves[-1])
         n = max(1, int(math.ceil(dist / cfg.step_m - 1e-9)))
         for _ in range(n):
-            moves.append(np.array([dist / n, 0.0, 0.0]))
+            moves.append(quantise_odometry([dist / n, 0.0, 0.0]))
             pose = compose(pose, moves[-1])
     return moves
 

@@ -126,11 +126,11 @@ def test_the_plan_ends_at_the_last_waypoint_in_steps_of_at_most_step_cm(override
         assert abs(u[2]) <= math.pi
         pose = compose(pose, u)
         visited.append(pose[:2])
-    assert np.allclose(pose[:2], cfg.waypoints_m[-1], atol=1e-9, rtol=0)
+    assert np.allclose(pose[:2], cfg.waypoints_m[-1], atol=1e-4, rtol=0)   # moves are whole µm and µrad
     # every waypoint is reached on the way, in order
     k = 0
     for w in cfg.waypoints_m:
-        k = next(j for j in range(k, len(visited)) if np.allclose(visited[j], w, atol=1e-9, rtol=0))
+        k = next(j for j in range(k, len(visited)) if np.allclose(visited[j], w, atol=1e-4, rtol=0))
 
 
 def test_the_short_plan_has_the_expected_moves(cfg):
@@ -147,7 +147,7 @@ def test_the_session_scans_at_every_stop_and_follows_the_plan(cfg, live):
     steps, _ = live
     assert len(steps) == len(plan(cfg)) + 1
     assert [s.index for s in steps] == list(range(len(steps)))
-    assert np.allclose(steps[-1].true_pose, [3.6, 1.2, math.pi / 2], atol=1e-9)
+    assert np.allclose(steps[-1].true_pose, [3.6, 1.2, math.pi / 2], atol=1e-4)
     assert steps[-1].scan.intensity_v.shape == (2, 1200)
 
 
