@@ -354,3 +354,22 @@ def test_cli_replay_of_something_that_is_not_a_log_exits_2(tmp_path, capsys):
     assert err.count("\n") == 1 and "not an irmap session log" in err and "session.jsonl" in err
     assert main(["replay", str(tmp_path / "missing.jsonl"), "-q", "--no-rerun"]) == 2
     assert "no such log file" in capsys.readouterr().err
+
+
+def test_the_session_over_the_emulated_serial_rig_maps_what_the_simulated_run_maps(cfg, detector, live, tmp_path):
+    """irmap run's pipeline on SerialRig, talking to the device emulator on a pty, with a
+    few corrupted lines: the same scans, the same odometry, the same map."""
+    from irmap_robot.driver import SerialRig
+    from irmap_robot.emulator import Emulator, Faults
+
+    want, _ = live
+    faults = Faults(corrupt_rate=0.01)
+    with Emulator(cfg.simulated_rig, faults=faults, seed=3) as emu, SerialRig(emu.port, timeout_s=0.5) as rig:
+        got, _ = run(cfg, rig, tmp_path / "session.jsonl", detector)
+    assert len(got) == len(want)
+    for a, b in zip(got, want):
+        assert np.array_equal(a.scan.intensity_v, b.scan.intensity_v)
+        assert np.array_equal(a.odometry, b.odometry)
+    la, lb = got[-1].landmarks, want[-1].landmarks
+    assert [lm.type for lm in la] == [lm.type for lm in lb]
+    assert all(np.array_equal(x.mean, y.mean) and np.array_equal(x.covariance, y.covariance) for x, y in zip(la, lb))
