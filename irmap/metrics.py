@@ -2,8 +2,9 @@
 
 - A true feature is *within reach* when at least ``min_sightings`` of the session's true
   table poses see it in range and in line of sight: a wall when the foot of its normal lies
-  on one of its segments no farther than the plane references reach; a corner, an edge or
-  a cylinder when it is no farther than its type's references reach.
+  on one of its segments no farther than the plane references of its material reach; a
+  corner, an edge or a cylinder when it is no farther than its type's references of its
+  material (and radius) reach. A surface the references do not know is out of reach.
 - A confirmed wall landmark matches the true wall nearest to it within 5 cm and 5°; a
   point landmark (corner, edge, cylinder) the true point nearest to it within 5 cm. A true
   feature matched twice counts once: the second landmark is a duplicate, a false positive,
@@ -51,8 +52,11 @@ def _visible(world: World, origin, target, slack_m: float = 0.01) -> bool:
     return bool(hit.distance_m[0] >= dist - slack_m)
 
 
-def in_reach(truth: Truth, world: World, table_poses: np.ndarray, reach_m: dict, min_sightings: int) -> dict:
-    """Which true features are within reach: {("wall", i) | ("point", i): bool}."""
+def in_reach(truth: Truth, world: World, table_poses: np.ndarray, reach_m, min_sightings: int) -> dict:
+    """Which true features are within reach: {("wall", i) | ("point", i): bool}.
+    ``reach_m(type, material, radius_m)``: how far the references of that surface reach (m)."""
+    wall_reach = [max((reach_m("plane", m, 0.0) for m in w.materials), default=0.0) for w in truth.walls]
+    point_reach = [reach_m(p.type, p.material, p.radius_m) for p in truth.points]
     counts: dict = {}
     for pose in table_poses:
         o = np.asarray(pose[:2], float)
@@ -60,7 +64,7 @@ def in_reach(truth: Truth, world: World, table_poses: np.ndarray, reach_m: dict,
             n = np.array([math.cos(w.phi_rad), math.sin(w.phi_rad)])
             dist = w.rho_m - o @ n
             foot = o + dist * n
-            if abs(dist) > reach_m["plane"]:
+            if abs(dist) > wall_reach[i]:
                 continue
             on = any(np.dot(foot - a, b - a) >= 0 and np.dot(foot - b, a - b) >= 0 for a, b in w.segments)
             if on and _visible(world, o, foot):
@@ -68,7 +72,7 @@ def in_reach(truth: Truth, world: World, table_poses: np.ndarray, reach_m: dict,
         for i, p in enumerate(truth.points):
             d = p.position_m - o
             dist = float(np.hypot(*d)) - p.radius_m
-            if dist > reach_m[p.type]:
+            if dist > point_reach[i]:
                 continue
             target = o + d * (dist / max(dist + p.radius_m, 1e-9))
             if _visible(world, o, target):

@@ -514,9 +514,11 @@ def session_metrics(cfg: SessionConfig, detector: Detector, steps: list[Step]) -
 
     if cfg.truth is None or not steps or steps[-1].true_pose is None:
         return None
-    reach = {}
-    for kind in TARGET_TYPES:
-        reach[kind] = max(float(lib[kind].range_m.max()) for lib in detector.libraries.values())
+    def reach(kind, material, radius_m):
+        far = [float(lib[kind].range_m.max()) for v, lib in detector.libraries.items()
+               if v.material == material and (kind != "cylinder" or abs(v.cylinder_radius_m - radius_m) < 1e-3)]
+        return max(far, default=0.0)
+
     poses = table_poses(cfg, [s.true_pose for s in steps])
     ok = in_reach(cfg.truth, cfg.world, poses, reach, cfg.confirm_after)
     m = evaluate(steps[-1].landmarks, cfg.truth, ok, steps[-1].pose, steps[-1].true_pose,

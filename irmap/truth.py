@@ -34,21 +34,24 @@ _RIGHT_ANGLE_TOL_RAD = math.radians(1.0)
 
 @dataclass(frozen=True)
 class TrueWall:
-    """A wall line x cos(phi) + y sin(phi) = rho (rho >= 0), world frame, and the segments
-    ((2,), (2,)) lying on it."""
+    """A wall line x cos(phi) + y sin(phi) = rho (rho >= 0), world frame, the segments
+    ((2,), (2,)) lying on it and their material names."""
 
     rho_m: float
     phi_rad: float
     segments: tuple
+    materials: tuple = ()
 
 
 @dataclass(frozen=True)
 class TruePoint:
-    """A corner, edge or cylinder: position (2,) in the world frame; radius_m for a cylinder."""
+    """A corner, edge or cylinder: position (2,) in the world frame; radius_m for a cylinder;
+    the name of its material."""
 
     type: str
     position_m: np.ndarray
     radius_m: float = 0.0
+    material: str = ""
 
 
 @dataclass(frozen=True)
@@ -74,18 +77,22 @@ def line_of(a, b) -> tuple[float, float]:
 def features(world: World, free_point) -> Truth:
     """The features of ``world`` as seen from the free space containing ``free_point`` (2,)."""
     walls: list[list] = []
-    for a, b in zip(world.seg_start_m, world.seg_end_m):
+    names = [m.name for m in world.materials]
+    for a, b, k in zip(world.seg_start_m, world.seg_end_m, world.seg_material):
         rho, phi = line_of(a, b)
         for w in walls:
             if abs(wrap(w[1] - phi)) < _SAME_PHI_RAD and abs(w[0] - rho) < _SAME_RHO_M:
                 w[2].append((a.copy(), b.copy()))
+                w[3].append(names[k])
                 break
         else:
-            walls.append([rho, phi, [(a.copy(), b.copy())]])
+            walls.append([rho, phi, [(a.copy(), b.copy())], [names[k]]])
     points = []
     here = Point(*free_point)
-    for poly in world.polygons:
+    for j, poly in enumerate(world.polygons):
         inside = poly.contains(here)
+        owner = np.nonzero(world.seg_polygon == j)[0]
+        material = names[world.seg_material[owner[0]]] if owner.size else ""
         for ring in [poly.exterior, *poly.interiors]:
             xy = np.asarray(ring.coords)[:-1]
             n = len(xy)
@@ -97,7 +104,7 @@ def features(world: World, free_point) -> Truth:
                     continue
                 convex = turn > 0
                 kind = "corner" if convex == inside else "edge"
-                points.append(TruePoint(kind, q.copy()))
-    for c, rad in zip(world.circle_center_m, world.circle_radius_m):
-        points.append(TruePoint("cylinder", c.copy(), float(rad)))
-    return Truth(tuple(TrueWall(w[0], w[1], tuple(w[2])) for w in walls), tuple(points))
+                points.append(TruePoint(kind, q.copy(), 0.0, material))
+    for c, rad, k in zip(world.circle_center_m, world.circle_radius_m, world.circle_material):
+        points.append(TruePoint("cylinder", c.copy(), float(rad), names[k]))
+    return Truth(tuple(TrueWall(w[0], w[1], tuple(w[2]), tuple(w[3])) for w in walls), tuple(points))

@@ -182,13 +182,21 @@ def test_in_reach_from_above_the_pillar(room):
     (y = 0) is hidden behind the pillar, and the feet on the pillar's other faces' lines miss
     their segments. The cylinders are in plain sight. With a 10 cm reach, nothing."""
     t = room.truth
-    far = {k: 5.0 for k in TARGET_TYPES}
+    def far(kind, material, radius_m):
+        return 5.0
+
+    def near(kind, material, radius_m):
+        return 0.1
+
     here = np.array([[2.7, 2.5, 0.0]])
     ok = in_reach(t, room.world, here, far, 1)
     seen = sorted((round(w.rho_m, 3), round(math.degrees(w.phi_rad))) for i, w in enumerate(t.walls)
                   if ok[("wall", i)])
     assert seen == [(0.0, 0), (1.6, 90), (3.0, 90), (4.0, 0)]
     assert all(ok[("point", i)] for i, p in enumerate(t.points) if p.type == "cylinder")
-    assert not any(in_reach(t, room.world, here, {k: 0.1 for k in TARGET_TYPES}, 1).values())
+    assert not any(in_reach(t, room.world, here, near, 1).values())
     assert not any(in_reach(t, room.world, here, far, 2).values())          # seen once, not twice
     assert in_reach(t, room.world, np.repeat(here, 2, axis=0), far, 2) == ok
+    # a surface the references do not know is out of reach
+    only_paint = in_reach(t, room.world, here, lambda k, m, r: 5.0 if m == "white_paint" else 0.0, 1)
+    assert not any(only_paint[("point", i)] for i, p in enumerate(t.points) if p.type == "cylinder")
