@@ -106,6 +106,8 @@ class Detector:
         self.min_peak_v = min_peak_v
         self.rms_v = rms_v
         self.rms_fraction = rms_fraction
+        self.cliff_fraction = 0.25               # a wall's end is a cliff if 4 deg inside it reads this much of its peak
+        self.cliff_bearing_var_rad2 = math.radians(0.5) ** 2
 
     def detect(self, angles_rad: np.ndarray, scan_v: np.ndarray, circular: bool) -> list[RoomDetection]:
         """Detections of one scan ``(s, p)`` on the evenly spaced table angles ``(p,)``."""
@@ -117,6 +119,55 @@ class Detector:
         singles = [self._fit(angles_rad, scan_v, r, circular) for r in rets]
         out = [d for d in singles if d is not None]
         out += self._corners(angles_rad, scan_v, rets, singles, circular)
+        for r, d in zip(rets, singles):
+            if d is not None and d.type == "plane":
+                out += self._cliff_edges(angles_rad, scan_v, r, d, circular)
+        return out
+
+    # -- edges: where a wall stops short -------------------------------------------------------
+    def _cliff_edges(self, angles_rad, scan_v, ret: Return, wall: RoomDetection, circular) -> list[RoomDetection]:
+        """A wall whose return falls off a cliff into nothing ends there in a convex edge (a
+        pillar's face, a wall's outside corner). Each sensor's beam crosses the end where its
+        reading drops to half the level just inside; the pair's mean of those angles is the
+        edge's bearing from the table's axis (their parallax cancels), and the wall's line at
+        that bearing its range."""
+        p = scan_v.shape[1]
+        step = float(angles_rad[1] - angles_rad[0])
+        n_in = max(2, int(round(math.radians(4.0) / step)))
+        out = []
+        for side in ("lo", "hi"):
+            inward = 1 if side == "lo" else -1
+            bearings = []
+            for k, h in enumerate(ret.humps):
+                end, valley = (h.lo, h.lo_valley) if side == "lo" else (h.hi, h.hi_valley)
+                if valley:
+                    break
+                idx = [end + inward * j for j in range(n_in, -3, -1)]
+                if not circular and (min(idx) < 0 or max(idx) >= p):
+                    break
+                idx = [i % p for i in idx]
+                v = scan_v[k]
+                level = float(v[idx[0]])
+                if level < self.cliff_fraction * h.height_v:
+                    break                       # a gentle fall-off: the wall goes on beyond reach
+                for a, b in zip(idx[:-1], idx[1:]):
+                    if v[a] >= 0.5 * level > v[b]:
+                        frac = (v[a] - 0.5 * level) / (v[a] - v[b])
+                        bearings.append(float(angles_rad[a]) - inward * frac * step)
+                        break
+                else:
+                    break
+            if len(bearings) != len(ret.humps):
+                continue
+            beta = math.atan2(np.mean(np.sin(bearings)), np.mean(np.cos(bearings)))
+            c = math.cos(difference(beta, wall.azimuth_rad))
+            if c < 0.3:
+                continue
+            r = wall.range_m / c
+            t = math.tan(difference(beta, wall.azimuth_rad))
+            var_r = wall.covariance[0, 0] / c ** 2 + (r * t) ** 2 * self.cliff_bearing_var_rad2
+            out.append(RoomDetection("edge", r, wrap(beta), np.array([0.05, 0.0, 0.9, 0.05]),
+                                     np.diag([var_r, self.cliff_bearing_var_rad2]), wall.variant, 0.0))
         return out
 
     # -- one return ---------------------------------------------------------------------
