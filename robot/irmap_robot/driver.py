@@ -39,6 +39,7 @@ _POLL_S = 0.05             # one read's wait; the deadlines are kept here, not b
 _MAX_ID = 2147483647
 _E_NOT_HOMED = "7"
 _MAX_RESEND = 32           # indices in one RESEND (device.MAX_RESEND)
+_MAX_GAP = 4096            # a longer jump in the device's line count means it restarted
 
 
 class RigError(RuntimeError):
@@ -300,11 +301,15 @@ class SerialRig:
                 self.stats["bad_lines"] += 1
                 continue
             gap = self._check.see(line.seq)
-            if gap > 0:
-                self.stats["lost_lines"] += gap
-            if line.verb == "BOOT" or gap == SequenceCheck.RESET:
+            if line.verb == "BOOT" or gap in (SequenceCheck.RESET, SequenceCheck.REPEAT) or gap > _MAX_GAP:
+                # the device restarted its count: a reset, even when its BOOT line was lost
+                # (the device never sends a line twice, nor thousands we could all miss)
+                self._check.reset()
+                self._check.see(line.seq)
                 self.stats["resets"] += 1
                 self._needs_init = True
+            elif gap > 0:
+                self.stats["lost_lines"] += gap
             return line
 
     # -- commands -------------------------------------------------------------------------
