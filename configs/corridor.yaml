@@ -31,7 +31,7 @@ references:                             # what the detector knows: the room's su
   seed: 0                               # scanned the papers' way (every type, every 2.5 cm)
   window_deg: 75                        # table angles either side of a return's centre
   variants:
-    - {material: white_paint}
+    - {material: white_paint, edge_orientations_deg: [-40, -30, -20, -10, 10, 20, 30, 40]}
     - {material: wood, cylinder_radius_cm: 4.8}
     - {material: aluminium, cylinder_radius_cm: 2.5}
 

@@ -47,14 +47,23 @@ _SINGLE_TYPES = ("plane", "edge", "cylinder")
 
 @dataclass(frozen=True)
 class Variant:
-    """A surface the references are made of: a material name and a cylinder radius."""
+    """A surface the references are made of: a material name and a cylinder radius; and, for
+    a variant that holds edges seen off their bisector, the edge's orientation (its edge
+    references are turned by it about the apex, and only they are fitted)."""
 
     material: str
     cylinder_radius_m: float
+    edge_orientation_rad: float = 0.0
 
     @property
     def name(self) -> str:
-        return f"{self.material}/r{self.cylinder_radius_m * 100:g}cm"
+        extra = f"/edge{math.degrees(self.edge_orientation_rad):+.0f}deg" if self.edge_orientation_rad else ""
+        return f"{self.material}/r{self.cylinder_radius_m * 100:g}cm{extra}"
+
+    @property
+    def types(self) -> tuple[str, ...]:
+        """The types this variant's references are fitted for."""
+        return ("edge",) if self.edge_orientation_rad else _SINGLE_TYPES
 
 
 @dataclass(frozen=True)
@@ -69,15 +78,30 @@ class RoomDetection(Detection):
 
 
 def variant_references(sensor: SensorConfig, targets: TargetSet, protocol: ProtocolConfig, variant: Variant,
-                       window: Grid, n_sensors: int, seed: int) -> ScanSet:
-    """Reference scans of the four types made of ``variant``, on the table angles ``window``."""
+                       window: Grid, n_sensors: int, seed: int, base: ScanSet | None = None) -> ScanSet:
+    """Reference scans of the four types made of ``variant``, on the table angles ``window``
+    (for an oriented variant, ``base``'s, the unturned variant's, with its edges turned by the
+    orientation, on the same ranges)."""
     if variant.material not in targets.materials:
         raise KeyError(variant.material)
     m = targets.materials[variant.material]
     t = dataclasses.replace(targets, material={k: m for k in TARGET_TYPES},
                             cylinder_radius_m=variant.cylinder_radius_m)
     p = dataclasses.replace(protocol, grid_single=window, grid_dual=window)
-    return Lab(sensor, t, p).references(n_sensors, seed)
+    refs = base if base is not None else Lab(sensor, t, p).references(n_sensors, seed)
+    if not variant.edge_orientation_rad:
+        return refs
+    from irmap_robot.simulator import Simulator
+    from irmap_robot.world import target_world
+
+    rng = np.random.default_rng([seed, 7])
+    intensity, std = refs.intensity_v.copy(), refs.intensity_std_v.copy()
+    for i in np.nonzero(refs.truth_type == "edge")[0]:
+        world = target_world("edge", float(refs.truth_range_m[i]), 0.0, t, orientation_rad=variant.edge_orientation_rad)
+        r = Simulator(sensor, world, n_sensors, rng=rng).scan(refs.scan_angle_rad)
+        intensity[i], std[i] = r.intensity_v, r.intensity_std_v
+    return dataclasses.replace(refs, intensity_v=intensity, intensity_std_v=std,
+                               meta={**refs.meta, "edge_orientation_deg": math.degrees(variant.edge_orientation_rad)})
 
 
 class Detector:
@@ -214,7 +238,10 @@ class Detector:
         best, per_type = None, np.full(4, np.inf)
         n = max(int(mask.sum()), 1)
         for variant, lib in self.libraries.items():
-            costs, ranges, azimuths, _ = self.method.fit(lib, self.window_rad, sub, mask=mask, types=types)
+            wanted = tuple(t for t in types if t in variant.types)
+            if not wanted:
+                continue
+            costs, ranges, azimuths, _ = self.method.fit(lib, self.window_rad, sub, mask=mask, types=wanted)
             per_type = np.minimum(per_type, costs)
             k = int(np.argmin(costs))
             if np.isfinite(costs[k]) and (best is None or costs[k] < best[0]):

@@ -260,8 +260,13 @@ def load_session(path, overrides: list[str] | None = None, files: dict | None = 
             name = v.string("material")
             if name not in targets.materials:
                 raise v.error("material", f"unknown material {name!r} (known: {', '.join(targets.materials)})")
-            variants.append(Variant(name, v.length("cylinder_radius_cm", targets.cylinder_radius_m * 100,
-                                                    minimum=0.0, exclusive_minimum=True)))
+            cyl_radius = v.length("cylinder_radius_cm", targets.cylinder_radius_m * 100, minimum=0.0,
+                                  exclusive_minimum=True)
+            variants.append(Variant(name, cyl_radius))
+            turns = v.raw("edge_orientations_deg", [])
+            if not isinstance(turns, list) or not all(isinstance(x, (int, float)) and abs(x) < 90 for x in turns):
+                raise v.error("edge_orientations_deg", f"expected a list of angles within +-90 deg, got {turns!r}")
+            variants += [Variant(name, cyl_radius, math.radians(x)) for x in turns if x != 0]
             v.done()
         ref.done()
         m = root.section("mapping")
@@ -361,8 +366,8 @@ def build_detector(cfg: SessionConfig, progress=None) -> Detector:
     libs = {}
     for i, v in enumerate(cfg.variants):
         key = hashlib.sha256(json.dumps([cfg.files.get("sensor"), cfg.files.get("targets"), cfg.files.get("protocols"),
-                                         v.material, v.cylinder_radius_m, half, step, cfg.n_sensors,
-                                         cfg.reference_seed, 1]).encode()).hexdigest()[:16]
+                                         v.material, v.cylinder_radius_m, v.edge_orientation_rad, half, step,
+                                         cfg.n_sensors, cfg.reference_seed, 2]).encode()).hexdigest()[:16]
         path = _cache_dir() / "references" / f"{v.material}-{key}.npz"
         refs = None
         if path.exists():
@@ -371,8 +376,10 @@ def build_detector(cfg: SessionConfig, progress=None) -> Detector:
             except Exception:          # a damaged cache entry is rebuilt
                 refs = None
         if refs is None:
+            base = next((lib.refs for u, lib in libs.items() if not u.edge_orientation_rad
+                         and (u.material, u.cylinder_radius_m) == (v.material, v.cylinder_radius_m)), None)
             refs = variant_references(cfg.sensor, cfg.targets, cfg.protocol, v, window, cfg.n_sensors,
-                                      cfg.reference_seed)
+                                      cfg.reference_seed, base if v.edge_orientation_rad else None)
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 save(refs, path)
@@ -516,7 +523,8 @@ def session_metrics(cfg: SessionConfig, detector: Detector, steps: list[Step]) -
         return None
     def reach(kind, material, radius_m):
         far = [float(lib[kind].range_m.max()) for v, lib in detector.libraries.items()
-               if v.material == material and (kind != "cylinder" or abs(v.cylinder_radius_m - radius_m) < 1e-3)]
+               if v.material == material and not v.edge_orientation_rad
+               and (kind != "cylinder" or abs(v.cylinder_radius_m - radius_m) < 1e-3)]
         return max(far, default=0.0)
 
     poses = table_poses(cfg, [s.true_pose for s in steps])

@@ -304,13 +304,15 @@ def _rot(v: np.ndarray, angle_rad: float) -> np.ndarray:
 
 
 def target_world(kind: str, range_m: float, azimuth_rad: float, targets: TargetSet,
-                 reflectivity: float = 1.0, origin_m: Sequence[float] = (0.0, 0.0)) -> World:
+                 reflectivity: float = 1.0, origin_m: Sequence[float] = (0.0, 0.0),
+                 orientation_rad: float = 0.0) -> World:
     """A world holding one primitive, facing ``origin_m`` (the turntable's axis).
 
     ``reflectivity`` scales the material (1 = as in the targets file). Range conventions
     (also those of the datasets): plane, perpendicular distance; corner, distance to the
     vertex; edge, distance to the apex; cylinder, distance to the nearest point of its
-    surface (the axis is one radius farther).
+    surface (the axis is one radius farther). ``orientation_rad`` turns a corner or an edge
+    about its vertex, counter-clockwise, away from facing the axis along its bisector.
     """
     if kind not in TARGET_TYPES:
         raise ValueError(f"unknown target type {kind!r}; expected one of {', '.join(TARGET_TYPES)}")
@@ -332,11 +334,13 @@ def target_world(kind: str, range_m: float, azimuth_rad: float, targets: TargetS
     elif kind == "corner":
         v = o + range_m * u
         w = targets.corner_wall_m
-        geom = LineString([v + w * _rot(-u, math.pi / 4), v, v + w * _rot(-u, -math.pi / 4)])
+        b = _rot(u, orientation_rad)
+        geom = LineString([v + w * _rot(-b, math.pi / 4), v, v + w * _rot(-b, -math.pi / 4)])
     elif kind == "edge":
         v = o + range_m * u
         f = targets.edge_face_m
-        geom = Polygon([v, v + f * _rot(u, -math.pi / 4), v + f * math.sqrt(2) * u, v + f * _rot(u, math.pi / 4)])
+        b = _rot(u, orientation_rad)
+        geom = Polygon([v, v + f * _rot(b, -math.pi / 4), v + f * math.sqrt(2) * b, v + f * _rot(b, math.pi / 4)])
     else:
         a = targets.cylinder_radius_m
         geom = (Point(*(o + (range_m + a) * u)), a)
