@@ -373,3 +373,40 @@ def test_the_session_over_the_emulated_serial_rig_maps_what_the_simulated_run_ma
     la, lb = got[-1].landmarks, want[-1].landmarks
     assert [lm.type for lm in la] == [lm.type for lm in lb]
     assert all(np.array_equal(x.mean, y.mean) and np.array_equal(x.covariance, y.covariance) for x, y in zip(la, lb))
+
+
+def test_a_kill_9_mid_session_leaves_every_completed_scan_readable(detector, tmp_path):
+    """SIGKILL irmap run once its log holds a few scans: every scan record that was written
+    whole reads back, and the log replays; at most the record being written is lost."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from irmap.sessionlog import LogReader
+
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "irmap.cli", "run", "--config", str(ROOM), "--out", str(out), "-q", "--no-rerun",
+           "--set", SHORT]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    log = out / "session.jsonl"
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if log.exists() and log.read_bytes().count(b'"record":"scan"') >= 4:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, proc.stderr.read().decode()
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait()
+    raw = log.read_bytes()
+    written = raw.count(b'"record":"scan"')
+    reader = LogReader(log)
+    scans = [r for r in reader.records() if r["record"] == "scan"]
+    assert len(scans) >= 4 and len(scans) >= written - 1
+    assert [r["index"] for r in scans] == list(range(len(scans)))
+    assert len(reader.skipped) <= 1
+    _, steps, _, _ = replay(log, detector=detector)
+    assert len(steps) == len(scans)
