@@ -208,14 +208,19 @@ class Detector:
 
     def _fit(self, angles_rad, scan_v, ret: Return, circular) -> RoomDetection | None:
         sub, mask, centre = self._window(angles_rad, scan_v, ret, circular)
-        found = self._best(sub, mask, _SINGLE_TYPES)
+        found = self._best(sub, mask, _SINGLE_TYPES, turned=False)
         peak = float(sub.max())
         limit = self.rms_v + self.rms_fraction * peak
+        if found is None or found[0] > limit:
+            # no unturned reference explains it: an edge seen off its bisector?
+            turned = self._best(sub, mask, ("edge",), turned=True)
+            if turned is not None and (found is None or turned[0] < found[0]):
+                found = turned[:5] + (np.minimum(turned[5], found[5]) if found is not None else turned[5],)
         if found is not None and found[0] > limit:
             # a wall cut short by its ends (a pillar's face) has cliffs no reference has:
             # fit a plane to its core alone
             core = mask & (sub >= 0.8 * sub.max(axis=1, keepdims=True))
-            found = min(found, self._best(sub, core, ("plane",)) or found, key=lambda f: f[0])
+            found = min(found, self._best(sub, core, ("plane",), turned=False) or found, key=lambda f: f[0])
         if found is None:
             return None
         rms, k, range_m, az, variant, per_type = found
@@ -232,12 +237,13 @@ class Detector:
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
                              variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
 
-    def _best(self, sub, mask, types):
-        """The best fit over every variant: (residual RMS over the mask, type index, range,
-        azimuth in the window, variant, per-type costs (4,)), or None."""
+    def _best(self, sub, mask, types, turned: bool):
+        """The best fit over the unturned variants (or the turned ones): (residual RMS over the
+        mask, type index, range, azimuth in the window, variant, per-type costs (4,)), or None."""
         best, per_type = None, np.full(4, np.inf)
-        n = max(int(mask.sum()), 1)
         for variant, lib in self.libraries.items():
+            if bool(variant.edge_orientation_rad) != turned:
+                continue
             wanted = tuple(t for t in types if t in variant.types)
             if not wanted:
                 continue
