@@ -22,11 +22,11 @@ trajectory:                             # driven in order: turn towards a waypoi
 
 scan: {start_deg: -180, step_deg: 0.3, count: 1200}     # a full turn
 
-odometry:                               # Gaussian errors per move
-  forward_percent: 2.0                  # of the distance driven
-  lateral_percent: 1.0
-  heading_percent_of_turn: 2.0
-  heading_deg_per_m: 1.0
+odometry:                               # Gaussian errors per move: wheel encoders on a hard floor
+  forward_percent: 1.0                  # of the distance driven
+  lateral_percent: 0.5
+  heading_percent_of_turn: 1.0
+  heading_deg_per_m: 0.5
 
 references:                             # what the detector knows: the room's surfaces, each
   seed: 0                               # scanned the papers' way (every type, every 2.5 cm)
@@ -35,6 +35,11 @@ references:                             # what the detector knows: the room's su
     - {material: white_paint, edge_orientations_deg: [-40, -30, -20, -10, 10, 20, 30, 40]}
     - {material: wood, cylinder_radius_cm: 4.8}
     - {material: aluminium, cylinder_radius_cm: 2.5}
+  sigma_scale:                          # on the references' leave-one-out spread: room returns
+    plane: 2.0                          # (mixed surfaces, walls cut short) miss 2-4 times more
+    corner: 3.0
+    edge: 3.0
+    cylinder: 3.0
 
 mapping:
   mode: slam                            # slam: pose and map in one filter; known: poses given

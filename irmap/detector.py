@@ -115,10 +115,14 @@ class Detector:
     min_peak_v : a return whose peak is lower is too faint to localise: undecided
     rms_v, rms_fraction : a fit whose residual RMS exceeds ``rms_v + rms_fraction * peak`` is
         undecided (it explains the return no better than a neighbour or a mixed surface would)
+    sigma_scale : type -> factor on the standard deviations learned from the references: a
+        room's returns (surfaces that mix materials, walls cut short) miss more than the
+        references' leave-one-out spread says
     """
 
     def __init__(self, libraries: dict[Variant, ReferenceLibrary], floor_v: float, prominence_v: float,
-                 max_parallax_rad: float, min_peak_v: float = 0.5, rms_v: float = 0.03, rms_fraction: float = 0.01):
+                 max_parallax_rad: float, min_peak_v: float = 0.5, rms_v: float = 0.03, rms_fraction: float = 0.01,
+                 sigma_scale: dict | None = None):
         self.libraries = libraries
         self.method = TemplateFit()
         self.calibrations: dict[Variant, Calibration] = {v: calibrate(self.method, lib) for v, lib in libraries.items()}
@@ -130,6 +134,7 @@ class Detector:
         self.min_peak_v = min_peak_v
         self.rms_v = rms_v
         self.rms_fraction = rms_fraction
+        self.sigma_scale = {t: 1.0 for t in TARGET_TYPES} | dict(sigma_scale or {})
         self.cliff_fraction = 0.25               # a wall's end is a cliff if 4 deg inside it reads this much of its peak
         self.cliff_bearing_var_rad2 = math.radians(0.5) ** 2
 
@@ -146,7 +151,8 @@ class Detector:
         for r, d in zip(rets, singles):
             if d is not None and d.type == "plane":
                 out += self._cliff_edges(angles_rad, scan_v, r, d, circular)
-        return out
+        return [dataclasses.replace(d, covariance=d.covariance * self.sigma_scale[d.type] ** 2)
+                if d.type in self.sigma_scale else d for d in out]
 
     # -- edges: where a wall stops short -------------------------------------------------------
     def _cliff_edges(self, angles_rad, scan_v, ret: Return, wall: RoomDetection, circular) -> list[RoomDetection]:

@@ -141,6 +141,7 @@ class SessionConfig:
     reference_seed: int
     window_rad: float
     variants: tuple[Variant, ...]
+    sigma_scale: dict
     mode: str
     confirm_after: int
     gate_probability: float
@@ -268,6 +269,9 @@ def load_session(path, overrides: list[str] | None = None, files: dict | None = 
                 raise v.error("edge_orientations_deg", f"expected a list of angles within +-90 deg, got {turns!r}")
             variants += [Variant(name, cyl_radius, math.radians(x)) for x in turns if x != 0]
             v.done()
+        sc = ref.section("sigma_scale")
+        sigma_scale = {t: sc.number(t, minimum=0.1, maximum=100.0) for t in TARGET_TYPES}
+        sc.done()
         ref.done()
         m = root.section("mapping")
         mode = m.choice("mode", ("slam", "known"))
@@ -285,7 +289,8 @@ def load_session(path, overrides: list[str] | None = None, files: dict | None = 
             raise root.error("world", "missing (a simulated session needs a world; a real one a rig: port)")
         root.done()
     cfg = SessionConfig(str(path), raw, texts, seed, world, truth, sensor, targets, protocol, start, radius, offset,
-                        n_sensors, waypoints, step, scan, odometry, ref_seed, window, tuple(variants), mode, confirm,
+                        n_sensors, waypoints, step, scan, odometry, ref_seed, window, tuple(variants), sigma_scale,
+                        mode, confirm,
                         gate, new, rig)
     if world is not None:
         _check_trajectory(cfg, root)
@@ -392,7 +397,7 @@ def build_detector(cfg: SessionConfig, progress=None) -> Detector:
     floor = max(0.05, 5 * noise)
     closest = cfg.protocol.ref_start_m
     parallax = 2 * math.asin(min(1.0, 0.5 * cfg.sensor.separation_m / closest)) if cfg.n_sensors == 2 else 0.0
-    return Detector(libs, floor, 2 * floor, parallax)
+    return Detector(libs, floor, 2 * floor, parallax, sigma_scale=cfg.sigma_scale)
 
 
 # -- the session ---------------------------------------------------------------------------------
