@@ -269,8 +269,8 @@ def load_session(path, overrides: list[str] | None = None, files: dict | None = 
                 raise v.error("edge_orientations_deg", f"expected a list of angles within +-90 deg, got {turns!r}")
             variants += [Variant(name, cyl_radius, math.radians(x)) for x in turns if x != 0]
             v.done()
-        sc = ref.section("sigma_scale")
-        sigma_scale = {t: sc.number(t, minimum=0.1, maximum=100.0) for t in TARGET_TYPES}
+        sc = ref.section("sigma_scale", None)          # absent (older logs): the references' own spread
+        sigma_scale = {t: sc.number(t, 1.0, minimum=0.1, maximum=100.0) for t in TARGET_TYPES}
         sc.done()
         ref.done()
         m = root.section("mapping")
