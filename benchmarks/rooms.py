@@ -63,7 +63,7 @@ def main():
               f"{mean('wall_rho_mae_cm'):>8.2f} / {mean('single_wall_rho_mae_cm'):.2f}"
               f"{mean('wall_phi_mae_deg'):>8.2f}"
               f"{mean('final_pose_error_cm'):>8.2f} ({max(r['final_pose_error_cm'] for r in runs):>5.2f})"
-              f"{mean('pose_nees_mean'):>7.2f}")
+              f"{mean('pose_nees_mean'):>7.2f}{mean('landmark_nees_mean'):>9.2f}")
     print("points and walls: fused / single scans")
 
 

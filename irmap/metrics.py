@@ -11,8 +11,9 @@
   as is a landmark that matches nothing (a phantom).
 - recall: matched features within reach / features within reach; precision: matching
   landmarks / confirmed landmarks; type accuracy: matches of the right (fused) type.
-- Errors of matched landmarks: point RMS (cm), wall rho and phi mean absolute errors; and
-  the same for single detections, placed with the true pose, for comparison with fusion.
+- Errors of matched landmarks: point RMS (cm), wall rho and phi mean absolute errors, the
+  mean landmark NEES (2 dof: 2 expected); and the same errors for single detections, placed
+  with the true pose, for comparison with fusion.
 """
 
 from __future__ import annotations
@@ -99,7 +100,7 @@ def evaluate(landmarks: list[LandmarkEstimate], truth: Truth, reach: dict, final
     the true pose, for the single-scan errors."""
     confirmed = [lm for lm in landmarks if lm.confirmed]
     matched: dict = {}
-    tp, point_err, rho_err, phi_err, right_type = 0, [], [], [], 0
+    tp, point_err, rho_err, phi_err, right_type, nees = 0, [], [], [], 0, []
     for lm in confirmed:
         key, err = None, None
         if lm.type == "plane":
@@ -121,8 +122,16 @@ def evaluate(landmarks: list[LandmarkEstimate], truth: Truth, reach: dict, final
         if key[0] == "wall":
             rho_err.append(err[0])
             phi_err.append(err[1])
+            w = truth.walls[key[1]]
+            rho, phi = lm.mean
+            if abs(wrap(phi - w.phi_rad)) > math.pi / 2:
+                rho, phi = -rho, phi + math.pi
+            e = np.array([rho - w.rho_m, wrap(phi - w.phi_rad)])
         else:
             point_err.append(err)
+            e = lm.mean - truth.points[key[1]].position_m
+        if np.linalg.det(lm.covariance) > 0:
+            nees.append(float(e @ np.linalg.solve(lm.covariance, e)))
     wanted = [k for k, ok in reach.items() if ok]
     out = {
         "features_in_reach": len(wanted),
@@ -134,6 +143,7 @@ def evaluate(landmarks: list[LandmarkEstimate], truth: Truth, reach: dict, final
         "wall_rho_mae_cm": _mean(rho_err) * 100,
         "wall_phi_mae_deg": math.degrees(_mean(phi_err)),
         "missed": sorted(f"{k[0]} {k[1]}" for k in wanted if k not in matched),
+        "landmark_nees_mean": float(np.mean(nees)) if nees else None,
     }
     if final_pose is not None and true_final_pose is not None:
         out["final_pose_error_cm"] = float(np.hypot(*(np.asarray(final_pose[:2]) - true_final_pose[:2]))) * 100

@@ -200,3 +200,21 @@ def test_in_reach_from_above_the_pillar(room):
     # a surface the references do not know is out of reach
     only_paint = in_reach(t, room.world, here, lambda k, m, r: 5.0 if m == "white_paint" else 0.0, 1)
     assert not any(only_paint[("point", i)] for i, p in enumerate(t.points) if p.type == "cylinder")
+
+
+def test_landmark_nees_is_the_squared_error_over_the_covariance(room):
+    """Every landmark one sigma off along one axis (sigma 1 cm): mean NEES exactly 1; on the
+    truth: 0."""
+    t = room.truth
+    everything_in = {**{("wall", i): True for i in range(len(t.walls))},
+                     **{("point", i): True for i in range(len(t.points))}}
+    cov = np.eye(2) * 1e-4
+    lms = [LandmarkEstimate(i, "plane", np.array([w.rho_m + 0.01, w.phi_rad]), cov, 5, True, (0.0, 1.0))
+           for i, w in enumerate(t.walls)]
+    lms += [LandmarkEstimate(100 + i, p.type, p.position_m + [0.0, 0.01], cov, 5, True, None, p.radius_m)
+            for i, p in enumerate(t.points)]
+    m = evaluate(lms, t, everything_in)
+    assert m["precision"] == 1.0 and m["landmark_nees_mean"] == pytest.approx(1.0, rel=1e-9)
+    on = [LandmarkEstimate(lm.id, lm.type, lm.mean - ([0.01, 0.0] if lm.type == "plane" else [0.0, 0.01]), cov, 5,
+                           True, lm.extent_m, lm.radius_m) for lm in lms]
+    assert evaluate(on, t, everything_in)["landmark_nees_mean"] == pytest.approx(0.0, abs=1e-12)
