@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from irmap.session import build_detector, load_session, replay, run
+from irmap.session import load_session, replay, run
 from irmap.viewer import SessionView, open_recording
 
 

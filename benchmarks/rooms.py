@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from irmap_robot.config import default_config_path
-from irmap.session import build_detector, load_session, run, session_metrics
+from irmap.session import load_session, run, session_metrics
 
 KEYS = ("recall", "precision", "type_accuracy", "point_rmse_cm", "single_point_rmse_cm", "wall_rho_mae_cm",
         "single_wall_rho_mae_cm", "wall_phi_mae_deg", "final_pose_error_cm", "pose_nees_mean")

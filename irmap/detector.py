@@ -282,7 +282,8 @@ class Detector:
             corner = _intersection(a, b)
             if corner is None:
                 continue
-            valley = float(np.mean([angles_rad[h.hi] for h in ra.humps]))
+            hi = [float(angles_rad[h.hi]) for h in ra.humps]
+            valley = math.atan2(np.mean(np.sin(hi)), np.mean(np.cos(hi)))     # circular: +-180 deg
             if abs(difference(corner[1], valley)) > math.radians(10.0):
                 continue
             r, az, cov = corner

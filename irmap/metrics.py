@@ -26,7 +26,6 @@ from irmap_robot.angles import wrap
 from irmap_robot.world import TARGET_TYPES, World
 
 from .mapper import LandmarkEstimate
-from .measurement import sensor_position
 from .truth import Truth, TrueWall
 
 __all__ = ["evaluate", "in_reach", "wall_error"]

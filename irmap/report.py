@@ -8,7 +8,6 @@ at the end of ``irmap run`` and ``irmap replay``.
 from __future__ import annotations
 
 import json
-import math
 from collections import Counter
 from pathlib import Path
 

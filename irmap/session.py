@@ -7,15 +7,35 @@ viewers must recompute.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
+import math
+import tempfile
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+import yaml
+from shapely.geometry import LineString, Point
+from shapely.ops import unary_union
 
+from irmap_robot.config import ConfigError, Section, default_config_path, load_yaml
+from irmap_robot.rig import OdometryNoise, SimulatedRig, compose, quantise_odometry, scan_angles_rad
+from irmap_robot.sensor import SensorConfig, load_sensor_config
 from irmap_robot.simulator import ScanReading
+from irmap_robot.world import TARGET_TYPES, TargetSet, World, load_targets, world_from_config
 
-from .mapper import LandmarkEstimate
+from .detector import Detector, RoomDetection, Variant, variant_references
+from .mapper import LandmarkEstimate, Mapper, Observation
+from .measurement import point_inverse
+from .protocol import Grid, ProtocolConfig, load_protocol_config
+from .references import ReferenceLibrary
+from .truth import Truth, features
 
-__all__ = ["Step", "MappedDetection"]
+__all__ = ["Step", "MappedDetection", "SessionConfig", "load_session", "plan", "Session", "build_detector",
+           "apply_overrides", "run", "replay", "session_metrics"]
 
 
 @dataclass(frozen=True)
@@ -68,30 +88,6 @@ class Step:
 
 
 # -- configuration ------------------------------------------------------------------------------
-import hashlib
-import json
-import math
-import time
-from pathlib import Path
-
-import yaml
-from shapely.geometry import LineString, Point
-from shapely.ops import unary_union
-
-from irmap_robot.config import ConfigError, Section, default_config_path, load_yaml
-from irmap_robot.rig import OdometryNoise, SimulatedRig, compose, quantise_odometry, scan_angles_rad
-from irmap_robot.sensor import SensorConfig, load_sensor_config
-from irmap_robot.world import TARGET_TYPES, TargetSet, World, load_targets, world_from_config
-
-from .detector import Detector, RoomDetection, Variant, variant_references
-from .mapper import Mapper, Observation
-from .measurement import point_inverse, sensor_position
-from .protocol import Grid, ProtocolConfig, load_protocol_config
-from .references import ReferenceLibrary
-from .truth import Truth, features
-
-__all__ += ["SessionConfig", "load_session", "plan", "Session", "build_detector", "apply_overrides"]
-
 _FILES = ("sensor", "targets", "protocols")
 
 
@@ -197,8 +193,6 @@ def load_session(path, overrides: list[str] | None = None, files: dict | None = 
     root = Section(raw, str(path))
     base = path.parent
     texts: dict = {}
-    import tempfile
-
     with tempfile.TemporaryDirectory() as tmp:
         if files:
             for k in _FILES:
@@ -586,8 +580,6 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
            on_config=None):
     """Re-run detection and mapping from a log's raw scans, with its settings or others.
     Returns (config, steps, detector, skipped lines)."""
-    import tempfile
-
     from .sessionlog import LogReader, decode_mv
 
     reader = LogReader(log_path)
@@ -596,7 +588,7 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
         cfg_path = Path(tmp) / (h.get("config_name") or "session.yaml")
         cfg_path.write_text(yaml.safe_dump(h["config"], sort_keys=False), encoding="utf-8")
         cfg = load_session(cfg_path, overrides, files=h.get("files") or {})
-    cfg = dataclasses_replace(cfg, source=str(log_path))
+    cfg = dataclasses.replace(cfg, source=str(log_path))
     if on_config:
         on_config(cfg)
     detector = detector or build_detector(cfg, progress)
@@ -640,9 +632,3 @@ def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     d = b[:2] - a[:2]
     c, s = math.cos(a[2]), math.sin(a[2])
     return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], (b[2] - a[2] + math.pi) % (2 * math.pi) - math.pi])
-
-
-def dataclasses_replace(obj, **changes):
-    import dataclasses
-
-    return dataclasses.replace(obj, **changes)

@@ -50,3 +50,13 @@ def protocol_sets(small_lab):
     lab = Lab(small_lab.sensor, small_lab.targets, p)
     return {"refs-single": lab.references(1, 11), "refs-dual": lab.references(2, 11),
             "paper-a": lab.paper_a(11), "paper-b": lab.paper_b(11)}
+
+
+@pytest.fixture(scope="session", autouse=True)
+def cache(tmp_path_factory):
+    """A reference cache for this test session only (built once, shared by every module;
+    the user's own cache is never read or written)."""
+    path = tmp_path_factory.getbasetemp() / "irmap-cache"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("IRMAP_CACHE", str(path))
+        yield path

@@ -27,16 +27,6 @@ SHORT = "trajectory.waypoints_cm=[[200, 40], [360, 40], [360, 120]]"      # alon
 SHORTER = "trajectory.waypoints_cm=[[200, 40]]"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def cache(tmp_path_factory):
-    """A reference cache for this test session only (one path per session, so the
-    references are built once however many modules use it)."""
-    path = tmp_path_factory.getbasetemp() / "irmap-cache"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("IRMAP_CACHE", str(path))
-        yield path
-
-
 @pytest.fixture(scope="module")
 def cfg():
     return load_session(ROOM, [SHORT])

@@ -1,0 +1,220 @@
+"""The room detector on small simulated scenes: a wall, cylinders of two variants, a corner
+seen from inside, a pillar's face with its two cliff edges, an edge seen off its bisector,
+nothing in range, and the covariance scaling (sigma_scale).
+
+Every scene is scanned a full turn on configs/room.yaml's table angles (1200 positions,
+circular) with the room's sensor pair; the pose given to the simulator is the table axis',
+so ranges are from the axis and azimuths counter-clockwise from the pose's heading. The
+detector's references are built once per test session into a temporary cache
+(``IRMAP_CACHE``), shared with tests/test_session.py.
+"""
+
+import copy
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from shapely.geometry import LineString, Point
+
+from irmap.detector import Detector, RoomDetection, Variant
+from irmap.session import build_detector, load_session
+from irmap_robot.angles import difference
+from irmap_robot.config import default_config_path
+from irmap_robot.simulator import Simulator
+from irmap_robot.world import TARGET_TYPES, World, target_world
+
+ROOM = default_config_path("room.yaml")
+
+
+@pytest.fixture(scope="module")
+def cfg(cache):
+    return load_session(ROOM)
+
+
+@pytest.fixture(scope="module")
+def det(cfg):
+    return build_detector(cfg)
+
+
+def scan(cfg, world, pose, seed=None):
+    """A full turn at the table pose ``pose``: noise-free (seed None) or a seeded scan."""
+    sim = Simulator(cfg.sensor, world, cfg.n_sensors, rng=0 if seed is None else seed)
+    angles = cfg.scan.angles_rad()
+    if seed is None:
+        return sim.expected_v(angles, pose)
+    return sim.scan(angles, pose).intensity_v
+
+
+def detect(cfg, det, world, pose, seed=None) -> list[RoomDetection]:
+    assert cfg.scan.circular and cfg.scan.count == 1200
+    return det.detect(cfg.scan.angles_rad(), scan(cfg, world, pose, seed), cfg.scan.circular)
+
+
+def of_type(found, kind):
+    return [d for d in found if d.type == kind]
+
+
+def world_point(pose, d):
+    """Where a point detection (range, azimuth from the table's axis) lies in the world."""
+    a = pose[2] + d.azimuth_rad
+    return np.array([pose[0] + d.range_m * math.cos(a), pose[1] + d.range_m * math.sin(a)])
+
+
+def wall(material, normal_deg, distance_m, length_m=3.0):
+    """A straight wall whose normal from the origin points at ``normal_deg``, ``distance_m`` away."""
+    n = np.array([math.cos(math.radians(normal_deg)), math.sin(math.radians(normal_deg))])
+    t = np.array([-n[1], n[0]])
+    foot = distance_m * n
+    return World.from_shapes([(LineString([foot - 0.5 * length_m * t, foot + 0.5 * length_m * t]), material)])
+
+
+# -- 1. a wall ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("normal_deg,heading_deg,seed", [(0.0, 0.0, None), (30.0, 11.0, None), (30.0, 11.0, 3)])
+def test_a_painted_wall_at_40_cm_is_one_plane_at_its_normal(cfg, det, normal_deg, heading_deg, seed):
+    w = wall(cfg.targets.materials["white_paint"], normal_deg, 0.40)
+    found = detect(cfg, det, w, (0.0, 0.0, math.radians(heading_deg)), seed)
+    assert [d.type for d in found] == ["plane"]
+    d = found[0]
+    assert d.range_m == pytest.approx(0.40, abs=0.003)
+    assert abs(math.degrees(difference(d.azimuth_rad, math.radians(normal_deg - heading_deg)))) < 0.3
+    assert d.variant == "white_paint/r4.8cm" and d.radius_m == 0.0
+    assert int(np.argmax(d.posterior)) == TARGET_TYPES.index("plane")
+    assert d.confidence > 0.9 and d.posterior.sum() == pytest.approx(1.0)
+    assert d.covariance.shape == (2, 2) and np.all(np.isfinite(d.covariance)) and np.all(np.diag(d.covariance) > 0)
+
+
+# -- 2. cylinders: two variants --------------------------------------------------------------
+@pytest.mark.parametrize("material,radius_m,bearing_deg,seed", [
+    ("wood", 0.048, 0.0, None), ("wood", 0.048, -37.0, 4),              # table leg
+    ("aluminium", 0.025, 0.0, None), ("aluminium", 0.025, 52.0, 4),     # steel pipe
+])
+def test_a_cylinder_is_found_at_its_surface_with_its_variants_radius(cfg, det, material, radius_m, bearing_deg, seed):
+    b = math.radians(bearing_deg)
+    centre = (0.35 + radius_m) * np.array([math.cos(b), math.sin(b)])
+    w = World.from_shapes([((Point(*centre), radius_m), cfg.targets.materials[material])])
+    found = detect(cfg, det, w, (0.0, 0.0, 0.0), seed)
+    assert [d.type for d in found] == ["cylinder"]
+    d = found[0]
+    assert d.range_m == pytest.approx(0.35, abs=0.005)                  # to the nearest surface
+    assert abs(math.degrees(difference(d.azimuth_rad, b))) < 0.5
+    assert d.radius_m == radius_m
+    assert d.variant == Variant(material, radius_m).name
+    assert int(np.argmax(d.posterior)) == TARGET_TYPES.index("cylinder")
+
+
+# -- 3. a corner from inside ---------------------------------------------------------------------
+@pytest.mark.parametrize("heading_deg,seed", [(0.0, None), (0.0, 5), (200.0, None)])
+def test_a_room_corner_gives_two_planes_and_a_corner_at_the_vertex(cfg, det, heading_deg, seed):
+    vertex = np.array([0.35, 0.35])           # walls x = 35 cm and y = 35 cm, the robot 35 cm from both
+    w = World.from_shapes([(LineString([(0.35, -1.5), tuple(vertex), (-1.5, 0.35)]),
+                            cfg.targets.materials["white_paint"])])
+    pose = (0.0, 0.0, math.radians(heading_deg))
+    found = detect(cfg, det, w, pose, seed)
+    planes, corners = of_type(found, "plane"), of_type(found, "corner")
+    assert len(found) == 3 and len(planes) == 2 and len(corners) == 1
+    for p in planes:
+        assert p.range_m == pytest.approx(0.35, abs=0.003)
+    normals = sorted(math.degrees(difference(p.azimuth_rad + pose[2], 0.0)) % 360 for p in planes)
+    assert normals == pytest.approx([0.0, 90.0], abs=0.3)
+    c = corners[0]
+    assert np.hypot(*(world_point(pose, c) - vertex)) < 0.01
+    assert c.variant is None
+    assert int(np.argmax(c.posterior)) == TARGET_TYPES.index("corner")
+
+
+def test_a_corner_at_the_scans_seam_behind_the_robot_is_found(cfg, det):
+    vertex = np.array([0.35, 0.35])
+    w = World.from_shapes([(LineString([(0.35, -1.5), tuple(vertex), (-1.5, 0.35)]),
+                            cfg.targets.materials["white_paint"])])
+    pose = (0.0, 0.0, math.radians(225.0))    # the vertex is at azimuth 180 deg
+    found = detect(cfg, det, w, pose)
+    assert len(of_type(found, "plane")) == 2
+    corners = of_type(found, "corner")
+    assert len(corners) == 1
+    assert np.hypot(*(world_point(pose, corners[0]) - vertex)) < 0.01
+
+
+# -- 4. a pillar's face and its cliff edges ----------------------------------------------------
+@pytest.mark.parametrize("seed", [None, 6])
+def test_the_pillars_face_is_a_plane_and_its_ends_are_edges(cfg, det, seed):
+    pose = (2.75, 0.82, 0.0)                  # the room's pillar: face y = 120 cm, x = 250..290 cm
+    found = detect(cfg, det, cfg.world, pose, seed)
+    faces = [d for d in of_type(found, "plane") if abs(math.degrees(difference(d.azimuth_rad, math.pi / 2))) < 5]
+    assert len(faces) == 1
+    assert faces[0].range_m == pytest.approx(0.38, abs=0.003)
+    assert abs(math.degrees(difference(faces[0].azimuth_rad, math.pi / 2))) < 0.5
+    edges = of_type(found, "edge")
+    assert len(edges) == 2
+    got = sorted((world_point(pose, e) for e in edges), key=lambda q: q[0])
+    for q, vertex in zip(got, [(2.5, 1.2), (2.9, 1.2)]):
+        assert np.hypot(*(q - np.array(vertex))) < 0.01
+    for e in edges:
+        assert e.variant == "white_paint/r4.8cm" and e.confidence == pytest.approx(0.9)
+        assert e.covariance[0, 0] > faces[0].covariance[0, 0]    # the bearing's error adds to the range's
+
+
+# -- the turned edge references -----------------------------------------------------------
+def test_an_edge_seen_off_its_bisector_is_an_edge_at_its_apex(cfg, det):
+    paint = cfg.targets.materials["white_paint"]
+    t = dataclasses.replace(cfg.targets, material={k: paint for k in TARGET_TYPES})
+    w = target_world("edge", 0.40, math.radians(25.0), t, orientation_rad=math.radians(20.0))
+    found = detect(cfg, det, w, (0.0, 0.0, 0.0))
+    edges = of_type(found, "edge")
+    assert len(edges) == 1 and not of_type(found, "plane") and not of_type(found, "cylinder")
+    apex = 0.40 * np.array([math.cos(math.radians(25.0)), math.sin(math.radians(25.0))])
+    assert np.hypot(*(world_point((0.0, 0.0, 0.0), edges[0]) - apex)) < 0.015
+
+
+# -- 5. nothing, and bad input ---------------------------------------------------------------
+def test_a_wall_two_metres_away_gives_no_detection(cfg, det):
+    w = wall(cfg.targets.materials["white_paint"], 0.0, 2.0)
+    assert detect(cfg, det, w, (0.0, 0.0, 0.0)) == []
+    assert detect(cfg, det, w, (0.0, 0.0, 0.0), seed=7) == []
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_a_scan_holding_nan_or_inf_is_refused(cfg, det, bad):
+    v = scan(cfg, wall(cfg.targets.materials["white_paint"], 0.0, 0.40), (0.0, 0.0, 0.0))
+    v[1, 600] = bad
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        det.detect(cfg.scan.angles_rad(), v, True)
+
+
+# -- 6. sigma_scale ----------------------------------------------------------------------------
+def test_sigma_scale_multiplies_each_types_covariance_by_its_square(cfg, det):
+    assert det.sigma_scale == cfg.sigma_scale == {"plane": 2.0, "corner": 3.0, "edge": 3.0, "cylinder": 3.0}
+    unit = copy.copy(det)
+    unit.sigma_scale = {t: 1.0 for t in TARGET_TYPES}
+    plane2 = Detector(det.libraries, det.floor_v, det.prominence_v, det.max_parallax_rad, sigma_scale={"plane": 2})
+    assert plane2.sigma_scale == {"plane": 2, "corner": 1.0, "edge": 1.0, "cylinder": 1.0}
+    angles = cfg.scan.angles_rad()
+    v = scan(cfg, cfg.world, (2.75, 0.82, 0.0), seed=6)   # the pillar: planes and cliff edges
+    a, b, c = (d.detect(angles, v, True) for d in (unit, plane2, det))
+    assert [d.type for d in a] == [d.type for d in b] == [d.type for d in c]
+    assert {"plane", "edge"} <= {d.type for d in a}
+    for x, y, z in zip(a, b, c):
+        assert (x.range_m, x.azimuth_rad) == (y.range_m, y.azimuth_rad) or x.type == "undecided"
+        np.testing.assert_array_equal(x.posterior, y.posterior)
+        if x.type in ("undecided",):
+            continue
+        k = {"plane": 4.0}.get(x.type, 1.0)
+        np.testing.assert_array_equal(y.covariance, k * x.covariance)
+        np.testing.assert_allclose(z.covariance, cfg.sigma_scale[x.type] ** 2 * x.covariance, rtol=1e-12)
+
+
+# -- 7. variants ---------------------------------------------------------------------------------
+def test_variant_names_and_types(cfg, det):
+    assert Variant("white_paint", 0.048, math.radians(20)).types == ("edge",)
+    assert Variant("white_paint", 0.048, math.radians(-40)).types == ("edge",)
+    assert Variant("wood", 0.048).types == ("plane", "edge", "cylinder")
+    assert Variant("wood", 0.048).name == "wood/r4.8cm"
+    assert Variant("aluminium", 0.025).name == "aluminium/r2.5cm"
+    assert Variant("white_paint", 0.048, math.radians(20)).name == "white_paint/r4.8cm/edge+20deg"
+    assert Variant("white_paint", 0.048, math.radians(-40)).name == "white_paint/r4.8cm/edge-40deg"
+    names = [v.name for v in cfg.variants]
+    assert names == ["white_paint/r4.8cm", *(f"white_paint/r4.8cm/edge{x:+d}deg" for x in (-40, -30, -20, -10, 10, 20, 30, 40)),
+                     "wood/r4.8cm", "aluminium/r2.5cm"]
+    assert list(det.libraries) == list(cfg.variants)
+    turned = [v for v in cfg.variants if v.edge_orientation_rad]
+    assert len(turned) == 8 and all(v.types == ("edge",) and v.material == "white_paint" for v in turned)
