@@ -135,7 +135,7 @@ class Detector:
         self.rms_v = rms_v
         self.rms_fraction = rms_fraction
         self.sigma_scale = {t: 1.0 for t in TARGET_TYPES} | dict(sigma_scale or {})
-        self.cliff_fraction = 0.25               # a wall's end is a cliff if 4 deg inside it reads this much of its peak
+        self.cliff_fraction = 0.15               # a wall's end is a cliff if 4 deg inside it reads this much of its peak
         self.cliff_bearing_var_rad2 = math.radians(0.5) ** 2
 
     def detect(self, angles_rad: np.ndarray, scan_v: np.ndarray, circular: bool) -> list[RoomDetection]:
@@ -227,6 +227,9 @@ class Detector:
             # fit a plane to its core alone
             core = mask & (sub >= 0.8 * sub.max(axis=1, keepdims=True))
             found = min(found, self._best(sub, core, ("plane",), turned=False) or found, key=lambda f: f[0])
+            trimmed = self._without_cliffs(sub, mask)
+            if trimmed is not None:
+                found = min(found, self._best(sub, trimmed, ("plane",), turned=False) or found, key=lambda f: f[0])
         if found is None:
             return None
         rms, k, range_m, az, variant, per_type = found
@@ -242,6 +245,30 @@ class Detector:
         kind = TARGET_TYPES[k]
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
                              variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
+
+    def _without_cliffs(self, sub, mask, cut_deg: float = 15.0):
+        """``mask (s, w)`` less, at each end where the reading falls off a cliff into nothing,
+        the last ``cut_deg`` (where the beam and its tails still reach past the end); None
+        without cliffs."""
+        step = float(self.window_rad[1] - self.window_rad[0])
+        n_in = max(2, int(round(math.radians(4.0) / step)))
+        cut = max(3, int(round(math.radians(cut_deg) / step)))
+        out = mask.copy()
+        found = False
+        for k in range(mask.shape[0]):
+            on = np.nonzero(mask[k])[0]
+            if on.size < 3 * cut:
+                return None
+            lo, hi = int(on[0]), int(on[-1])
+            peak = float(sub[k].max())
+            for end, inward in ((lo, 1), (hi, -1)):
+                if sub[k, end + inward * n_in] >= self.cliff_fraction * peak:
+                    found = True
+                    if inward > 0:
+                        out[k, lo:lo + cut] = False
+                    else:
+                        out[k, hi - cut + 1:hi + 1] = False
+        return out if found else None
 
     def _best(self, sub, mask, types, turned: bool):
         """The best fit over the unturned variants (or the turned ones): (residual RMS over the

@@ -350,16 +350,31 @@ class Mapper:
 
     # -- the map ------------------------------------------------------------------------------
     def estimates(self, confirmed_only: bool = True) -> list[LandmarkEstimate]:
+        """The map. A landmark is confirmed after ``confirm_after`` sightings, except an edge
+        that lies on a confirmed wall's line well inside the wall's observed extent: a wall
+        goes on there, so what looked like its end was a change of surface (a steel panel
+        turns dark at an oblique view), not a convex edge."""
         out = []
         for lm in self.landmarks:
-            ok = lm.sightings >= self.confirm_after
-            if confirmed_only and not ok:
-                continue
             mean, cov = self._mean_cov(lm)
             extent = (min(lm.extent), max(lm.extent)) if lm.extent else None
             post = None
             if lm.log_posterior is not None:
                 q = np.exp(lm.log_posterior - lm.log_posterior.max())
                 post = q / q.sum()
-            out.append(LandmarkEstimate(lm.id, lm.type, mean, cov, lm.sightings, ok, extent, lm.radius_m, post))
-        return out
+            out.append(LandmarkEstimate(lm.id, lm.type, mean, cov, lm.sightings, lm.sightings >= self.confirm_after,
+                                        extent, lm.radius_m, post))
+        walls = [w for w in out if w.type == "plane" and w.confirmed and w.extent_m is not None]
+        for lm in out:
+            if lm.type == "edge" and lm.confirmed and any(_inside_wall(lm.mean, w) for w in walls):
+                lm.confirmed = False
+        return [lm for lm in out if lm.confirmed] if confirmed_only else out
+
+
+def _inside_wall(p, wall: LandmarkEstimate, line_m: float = 0.02, margin_m: float = 0.05) -> bool:
+    """Whether point p (2,) lies on the wall's line, more than ``margin_m`` inside its extent."""
+    rho, phi = wall.mean
+    c, s = math.cos(phi), math.sin(phi)
+    along = -p[0] * s + p[1] * c
+    lo, hi = wall.extent_m
+    return abs(p[0] * c + p[1] * s - rho) < line_m and lo + margin_m < along < hi - margin_m

@@ -141,3 +141,21 @@ def test_azimuth_near_pi_associates_with_the_same_landmark():
     second = m.update([Observation("corner", 1.0, -math.pi + 0.004, cov)])
     assert first == second == [0] and len(m.estimates()) == 1
     assert abs(wrap(math.atan2(m.estimates()[0].mean[1], m.estimates()[0].mean[0]) - math.pi)) < 0.003
+
+
+def test_an_edge_inside_a_walls_observed_extent_is_not_confirmed():
+    """A wall y = 1 seen from x = 0..2 m; an 'edge' on it at x = 1 m (a change of surface) is
+    left unconfirmed, one at the wall's end (x = 2.1 m, beyond what was seen) is confirmed."""
+    m = Mapper("known", confirm_after=3)
+    r = np.diag([0.002 ** 2, math.radians(0.2) ** 2])
+    for x in np.linspace(0.0, 2.0, 9):
+        m.set_pose((x, 0.6, 0.0))
+        obs = [Observation("plane", *mm.wall_h((x, 0.6, 0.0), (1.0, math.pi / 2)), r)]
+        for p in ((1.0, 1.0), (2.1, 1.0)):
+            z = mm.point_h((x, 0.6, 0.0), p)
+            if z[0] < 0.8:
+                obs.append(Observation("edge", z[0], z[1], r))
+        m.update(obs)
+    kept = {tuple(np.round(lm.mean, 2)): lm.confirmed for lm in m.estimates(confirmed_only=False) if lm.type == "edge"}
+    assert kept == {(1.0, 1.0): False, (2.1, 1.0): True}
+    assert [lm.type for lm in m.estimates()] == ["plane", "edge"]
