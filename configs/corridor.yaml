@@ -1,6 +1,6 @@
 # A corridor 6.0 m long and 1.5 m wide with two square pillars standing off one wall and a
 # steel pipe near the other. The robot goes down the corridor and comes back nearer the far
-# wall, scanning a full turn every 15 cm. Lengths in cm, angles in degrees.
+# wall, scanning a full turn every 10 cm. Lengths in cm, angles in degrees.
 #
 #   irmap run --config configs/corridor.yaml
 
@@ -17,7 +17,7 @@ robot:
 
 trajectory:                             # driven in order: turn towards a waypoint, go straight
   waypoints_cm: [[560, 85], [560, 105], [40, 105]]
-  step_cm: 15                           # a scan at most every 15 cm (and after every turn)
+  step_cm: 10                           # a scan at most every 10 cm (and after every turn)
 
 scan: {start_deg: -180, step_deg: 0.3, count: 1200}     # a full turn
 

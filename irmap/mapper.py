@@ -350,10 +350,12 @@ class Mapper:
 
     # -- the map ------------------------------------------------------------------------------
     def estimates(self, confirmed_only: bool = True) -> list[LandmarkEstimate]:
-        """The map. A landmark is confirmed after ``confirm_after`` sightings, except an edge
-        that lies on a confirmed wall's line well inside the wall's observed extent: a wall
-        goes on there, so what looked like its end was a change of surface (a steel panel
-        turns dark at an oblique view), not a convex edge."""
+        """The map. A landmark is confirmed after ``confirm_after`` sightings, except
+        - an edge that lies on a confirmed wall's line with the wall seen on both sides of it:
+          the wall goes on there, so what looked like its end was a change of surface (a steel
+          panel turns dark at an oblique view), not a convex edge;
+        - a point within the new-landmark gate of a compatible point seen more often: one
+          landmark made twice by detections that straddled the gate (no duplicates)."""
         out = []
         for lm in self.landmarks:
             mean, cov = self._mean_cov(lm)
@@ -364,17 +366,32 @@ class Mapper:
                 post = q / q.sum()
             out.append(LandmarkEstimate(lm.id, lm.type, mean, cov, lm.sightings, lm.sightings >= self.confirm_after,
                                         extent, lm.radius_m, post))
-        walls = [w for w in out if w.type == "plane" and w.confirmed and w.extent_m is not None]
+        walls = [(w, lm.extent) for w, lm in zip(out, self.landmarks) if w.type == "plane" and w.confirmed and lm.extent]
         for lm in out:
-            if lm.type == "edge" and lm.confirmed and any(_inside_wall(lm.mean, w) for w in walls):
+            if lm.type == "edge" and lm.confirmed and any(_inside_wall(lm.mean, w, seen) for w, seen in walls):
                 lm.confirmed = False
+        # two confirmed points of a type that the new-landmark gate cannot tell apart are one
+        # landmark seen twice: the map keeps the one seen more often
+        points = sorted((lm for lm in out if lm.confirmed and lm.type != "plane"), key=lambda lm: -lm.sightings)
+        for i, a in enumerate(points):
+            for b in points[:i]:
+                if b.confirmed and b.type in _COMPATIBLE[a.type]:
+                    d = a.mean - b.mean
+                    if float(d @ np.linalg.solve(a.covariance + b.covariance, d)) <= self.new_gate:
+                        a.confirmed = False
+                        break
         return [lm for lm in out if lm.confirmed] if confirmed_only else out
 
 
-def _inside_wall(p, wall: LandmarkEstimate, line_m: float = 0.02, margin_m: float = 0.05) -> bool:
-    """Whether point p (2,) lies on the wall's line, more than ``margin_m`` inside its extent."""
+def _inside_wall(p, wall: LandmarkEstimate, seen, line_m: float = 0.02, gap_m: float = 0.05,
+                 reach_m: float = 0.3) -> bool:
+    """Whether point p (2,) lies on the wall's line with feet of the wall's detections
+    ``seen`` (positions along the line) on both sides of it, more than ``gap_m`` and less
+    than ``reach_m`` away: the wall goes on through p."""
     rho, phi = wall.mean
     c, s = math.cos(phi), math.sin(phi)
-    along = -p[0] * s + p[1] * c
-    lo, hi = wall.extent_m
-    return abs(p[0] * c + p[1] * s - rho) < line_m and lo + margin_m < along < hi - margin_m
+    if abs(p[0] * c + p[1] * s - rho) >= line_m:
+        return False
+    a = -p[0] * s + p[1] * c
+    d = np.asarray(seen, float) - a
+    return bool(np.any((d > gap_m) & (d < reach_m)) and np.any((d < -gap_m) & (d > -reach_m)))

@@ -159,3 +159,17 @@ def test_an_edge_inside_a_walls_observed_extent_is_not_confirmed():
     kept = {tuple(np.round(lm.mean, 2)): lm.confirmed for lm in m.estimates(confirmed_only=False) if lm.type == "edge"}
     assert kept == {(1.0, 1.0): False, (2.1, 1.0): True}
     assert [lm.type for lm in m.estimates()] == ["plane", "edge"]
+
+
+def test_two_points_the_new_gate_cannot_tell_apart_are_one_landmark_on_the_map():
+    """Two corner landmarks 5 mm apart (made apart by hand) with 1 cm sigmas: the map shows
+    the one seen more often; 20 cm apart, both."""
+    m = Mapper("known", confirm_after=1)
+    r = np.diag([0.01 ** 2, math.radians(1.0) ** 2])
+    for p in ((1.0, 0.0), (1.0, 0.0), (1.0, 0.0)):
+        m.update([Observation("corner", *mm.point_h((0.0, 0.0, 0.0), p), r)])
+    m._add("corner", 0.0, mm.point_h((0.0, 0.0, 0.0), (1.005, 0.0)), r)
+    m._add("corner", 0.0, mm.point_h((0.0, 0.0, 0.0), (1.0, 0.2)), r)
+    shown = [tuple(np.round(lm.mean, 3)) for lm in m.estimates()]
+    assert shown == [(1.0, 0.0), (1.0, 0.2)]
+    assert len(m.estimates(confirmed_only=False)) == 3
