@@ -16,6 +16,21 @@ chi-square gate; one outside every landmark's wider "new" gate starts a landmark
 in between is left unused rather than risk a duplicate. A landmark is confirmed after
 ``confirm_after`` sightings. Every update keeps its normalised innovation squared (NIS).
 
+Any source will do: here a range-bearing sensor that sees a generic point from a robot
+driving 10 cm at a time (SLAM mode; odometry with its covariance, detections with theirs):
+
+>>> import numpy as np
+>>> from irmap.measurement import point_h
+>>> m = Mapper("slam", pose=(0.0, 0.0, 0.0), pose_covariance=np.zeros((3, 3)))
+>>> r = np.diag([0.005 ** 2, 0.01 ** 2])
+>>> for k in range(4):
+...     if k:
+...         m.move((0.1, 0.0, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+...     z = point_h(m.pose, (1.0, 0.5))           # the true pose here: odometry without error
+...     _ = m.update([Observation("point", z[0], z[1], r)])
+>>> [(lm.type, np.round(lm.mean, 3).tolist(), lm.sightings) for lm in m.estimates()]
+[('point', [1.0, 0.5], 4)]
+
 filterpy facts this module relies on (checked against filterpy 2.0.0): its ``predict`` is linear, so the
 motion model is applied here and the filter's x and P set; the state grows by resizing x, P
 and the private identity ``_I``; z and h(x) are column vectors; the azimuth residual is
