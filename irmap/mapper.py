@@ -121,6 +121,25 @@ def compose_jacobians(pose, u) -> tuple[np.ndarray, np.ndarray]:
     return fx, fu
 
 
+def _sparse_update(f: ExtendedKalmanFilter, z, h, hx, r, idx) -> None:
+    """filterpy's EKF update (Joseph form) for an H whose only non-zero columns are ``idx``,
+    in O(n^2): with PHt = P H^T, S = H P H^T + R, K = PHt S^-1,
+
+        (I - KH) P (I - KH)^T + K R K^T = P - K PHt^T - PHt K^T + K S K^T,
+
+    kept symmetric. Sets x, P and filterpy's y, S, SI, K, z as its own update does."""
+    hs = h[:, idx]                                        # (2, 5)
+    pht = f.P[:, idx] @ hs.T                              # (n, 2)
+    S = hs @ pht[idx] + r
+    SI = np.linalg.inv(S)
+    K = pht @ SI
+    y = _residual(z, hx)
+    f.x = f.x + K @ y
+    P = f.P - K @ pht.T - pht @ K.T + K @ S @ K.T
+    f.P = 0.5 * (P + P.T)
+    f.y, f.S, f.SI, f.K, f.z = y, S, SI, K, z.copy()
+
+
 def _residual(a, b):
     d = a - b
     d[1, 0] = wrap(d[1, 0])
@@ -152,6 +171,9 @@ class Mapper:
         self.gate = float(chi2.ppf(gate_probability, 2))
         self.new_gate = float(chi2.ppf(new_probability, 2))
         self.confirm_after = int(confirm_after)
+        # filterpy's update forms I - KH as a dense n x n matrix, O(n^3); beyond this many
+        # states the same Joseph-form update is applied factored, O(n^2) (_sparse_update)
+        self.dense_update_max_states = 203
         self.landmarks: list[_Landmark] = []
         self.nis: list[float] = []
         self.unused = 0
@@ -259,12 +281,52 @@ class Mapper:
             s = hl @ lm.ekf.P @ hl.T + hx @ self._pose_cov @ hx.T + r
         return float(nu @ np.linalg.solve(s, nu)), nu, s
 
+    def _point_distances(self, lms: list[_Landmark], z: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """Squared Mahalanobis distances (k,) of z to point-like landmarks (corners, edges,
+        cylinders, points), all at once: the models of :mod:`irmap.measurement`, batched."""
+        pose = self.pose
+        s, st = mm.sensor_position(pose, self.offset_m)
+        radius = np.array([lm.radius_m if lm.type == "cylinder" else 0.0 for lm in lms])
+        if self.mode == "slam":
+            slots = np.array([lm.slot for lm in lms])
+            P = self.ekf.P
+            mean = self.ekf.x[np.stack([slots, slots + 1], axis=1), 0]                  # (k, 2)
+            pll = P[slots[:, None, None] + np.arange(2)[None, :, None], slots[:, None, None] + np.arange(2)[None, None, :]]
+            ppl = P[np.arange(3)[None, :, None], slots[:, None, None] + np.arange(2)[None, None, :]]   # (k, 3, 2)
+            ppp = P[:3, :3]
+        else:
+            mean = np.stack([lm.ekf.x[:, 0] for lm in lms])
+            pll = np.stack([lm.ekf.P for lm in lms])
+        d = mean - s
+        q = np.einsum("ki,ki->k", d, d)
+        rr = np.sqrt(q)
+        hp = np.stack([np.stack([d[:, 0] / rr, d[:, 1] / rr], axis=1),
+                       np.stack([-d[:, 1] / q, d[:, 0] / q], axis=1)], axis=1)          # (k, 2, 2)
+        hx = np.empty((len(lms), 2, 3))
+        hx[:, :, :2] = -hp
+        hx[:, 0, 2] = -(d @ st) / rr
+        hx[:, 1, 2] = (d[:, 1] * st[0] - d[:, 0] * st[1]) / q - 1.0
+        nu = np.stack([z[0] - (rr - radius), wrap(z[1] - (np.arctan2(d[:, 1], d[:, 0]) - pose[2]))], axis=1)
+        if self.mode == "slam":
+            cross = hx @ ppl @ hp.transpose(0, 2, 1)
+            S = hx @ ppp @ hx.transpose(0, 2, 1) + cross + cross.transpose(0, 2, 1) + hp @ pll @ hp.transpose(0, 2, 1)
+        else:
+            S = hp @ pll @ hp.transpose(0, 2, 1) + hx @ self._pose_cov @ hx.transpose(0, 2, 1)
+        S = S + r
+        return np.einsum("ki,ki->k", nu, np.linalg.solve(S, nu[:, :, None])[:, :, 0])
+
     def _one(self, obs: Observation) -> int | None:
         z = np.array([obs.range_m, obs.azimuth_rad])
         r = np.asarray(obs.covariance, dtype=float)
         best, best_d2 = None, math.inf
-        for lm in self.landmarks:
-            if lm.type in _COMPATIBLE[obs.type]:
+        cands = [lm for lm in self.landmarks if lm.type in _COMPATIBLE[obs.type]]
+        points = [lm for lm in cands if lm.type != "plane"]
+        if points:
+            d2 = self._point_distances(points, z, r)
+            k = int(np.argmin(d2))
+            best, best_d2 = points[k], float(d2[k])
+        for lm in cands:
+            if lm.type == "plane":
                 d2, _, _ = self._innovation(lm, z, r)
                 if d2 < best_d2:
                     best, best_d2 = lm, d2
@@ -300,7 +362,10 @@ class Mapper:
             def hfun(x):
                 return self._h(lm, x[:3, 0], x[s:s + 2, 0]).reshape(2, 1)
 
-            f.update(z.reshape(2, 1), jac, hfun, R=r, residual=_residual)
+            if n <= self.dense_update_max_states:
+                f.update(z.reshape(2, 1), jac, hfun, R=r, residual=_residual)
+            else:
+                _sparse_update(f, z.reshape(2, 1), jac(f.x), hfun(f.x), r, np.r_[0:3, s:s + 2])
             f.x[2, 0] = wrap(f.x[2, 0])
             if kind == "plane":
                 f.x[s + 1, 0] = wrap(f.x[s + 1, 0])

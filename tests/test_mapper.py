@@ -173,3 +173,46 @@ def test_two_points_the_new_gate_cannot_tell_apart_are_one_landmark_on_the_map()
     shown = [tuple(np.round(lm.mean, 3)) for lm in m.estimates()]
     assert shown == [(1.0, 0.0), (1.0, 0.2)]
     assert len(m.estimates(confirmed_only=False)) == 3
+
+
+def test_the_factored_update_of_large_maps_equals_filterpys():
+    """The same SLAM session through filterpy's dense update and through the O(n^2) factored
+    one gives the same state and covariance (to rounding)."""
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(-1.0, 1.0, (25, 2))
+    maps = []
+    for limit in (10 ** 9, 0):
+        m = Mapper("slam", pose=(0.0, 0.0, 0.0), pose_covariance=np.diag([1e-4, 1e-4, 1e-4]))
+        m.dense_update_max_states = limit
+        r = np.diag([0.003 ** 2, math.radians(0.3) ** 2])
+        local = np.random.default_rng(9)
+        for k in range(6):
+            if k:
+                m.move((0.05, 0.0, 0.02), np.diag([1e-5, 1e-5, 1e-5]))
+            obs = [Observation("corner", *(mm.point_h(m.pose, p) + local.normal(0, [0.003, 0.005])), r) for p in pts]
+            m.update(obs)
+        maps.append((m.ekf.x.copy(), m.ekf.P.copy()))
+    (xa, pa), (xb, pb) = maps
+    assert xa.shape == xb.shape == (3 + 2 * 25, 1)
+    np.testing.assert_allclose(xb, xa, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(pb, pa, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("mode", ["slam", "known"])
+def test_the_batched_association_distances_equal_the_one_by_one_ones(mode):
+    """Corners, edges and cylinders (with their radii) scored at once give the Mahalanobis
+    distances of the scalar models, landmark by landmark."""
+    rng = np.random.default_rng(2)
+    m = Mapper(mode, pose=(0.3, -0.2, 0.4), pose_covariance=np.diag([1e-4, 2e-4, 3e-4]), offset_m=(0.05, 0.01))
+    r = np.diag([0.004 ** 2, math.radians(0.4) ** 2])
+    for k, p in enumerate(rng.uniform(-1.5, 1.5, (12, 2))):
+        kind = ("corner", "edge", "cylinder")[k % 3]
+        z = mm.point_h(m.pose, p, m.offset_m)
+        m._add(kind, 0.02 + 0.01 * k if kind == "cylinder" else 0.0, np.array([z[0], z[1]]), r)
+    if mode == "slam":
+        m.move((0.1, 0.02, 0.1), np.diag([1e-4, 1e-4, 1e-4]))
+    else:
+        m.set_pose((0.35, -0.2, 0.45), np.diag([1e-4, 1e-4, 2e-4]))
+    z = np.array([0.9, 2.9])                      # an azimuth near +pi: residuals wrap
+    want = np.array([m._innovation(lm, z, r)[0] for lm in m.landmarks])
+    np.testing.assert_allclose(m._point_distances(m.landmarks, z, r), want, rtol=1e-10)
