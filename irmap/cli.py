@@ -482,10 +482,13 @@ def _cmd_export(args) -> int:
         if not landmarks:
             raise ConfigErrorForCli(f"{src}: the map is empty; nothing to draw")
         res = args.resolution_cm / 100.0
-        grid, origin = export.occupancy(landmarks, res)
-        export.write_nav2(out.with_suffix(""), grid, res, origin)
+        try:
+            grid, origin = export.occupancy(landmarks, res)
+        except ValueError as exc:
+            raise ConfigErrorForCli(f"--resolution-cm: {exc}") from None
+        out = export.write_nav2(out.with_suffix(""), grid, res, origin)[1]
     else:
-        export.write_png(landmarks, out, truth=truth)
+        out = export.write_png(landmarks, out, truth=truth)
     print(f"export: {len(landmarks)} landmarks to {out}")
     return 0
 

@@ -28,6 +28,8 @@ from shapely.geometry import LineString, Point, mapping
 
 from .mapper import LandmarkEstimate
 
+_MAX_CELLS = 10 ** 8
+
 __all__ = ["wall_endpoints", "to_json", "to_geojson", "occupancy", "write_nav2", "read_nav2", "write_json",
            "FREE", "OCCUPIED", "UNKNOWN"]
 
@@ -103,6 +105,9 @@ def occupancy(landmarks: list[LandmarkEstimate], resolution_m: float = 0.05, mar
     x0, y0 = x0 - margin_m, y0 - margin_m
     w = int(math.ceil((x1 + margin_m - x0) / resolution_m))
     h = int(math.ceil((y1 + margin_m - y0) / resolution_m))
+    if w * h > _MAX_CELLS:
+        raise ValueError(f"a {resolution_m * 100:g} cm grid of a {x1 - x0 + margin_m:.1f} x {y1 - y0 + margin_m:.1f} m "
+                         f"map would hold {w * h:.2g} cells (at most {_MAX_CELLS:.0e})")
     grid = np.full((h, w), -1, dtype=np.int8)
     xs = x0 + (np.arange(w) + 0.5) * resolution_m
     ys = y0 + (np.arange(h) + 0.5) * resolution_m
@@ -201,4 +206,7 @@ def write_png(landmarks: list[LandmarkEstimate], path: str | Path, truth=None, p
     """A picture of the map (see :func:`irmap.figures.map_png`)."""
     from .figures import map_png
 
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        path = path.with_name(path.name + ".png")
     return map_png(landmarks, path, truth=truth, poses=poses, true_poses=true_poses)

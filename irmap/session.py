@@ -216,7 +216,8 @@ def load_session(path, overrides: list[str] | None = None, files: dict | None = 
         st.done()
         radius = r.length("radius_cm", minimum=0.0)
         off = r.raw("table_offset_cm")
-        if not (isinstance(off, list) and len(off) == 2 and all(isinstance(v, (int, float)) for v in off)):
+        if not (isinstance(off, list) and len(off) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                                and math.isfinite(v) for v in off)):
             raise r.error("table_offset_cm", f"expected [forward, left] in cm, got {off!r}")
         offset = (off[0] / 100.0, off[1] / 100.0)
         n_sensors = r.integer("sensors", minimum=1, maximum=2)
@@ -411,18 +412,20 @@ class Session:
         self.index = 0
         self.angles = cfg.scan.angles_rad()
 
-    def step(self, odometry, scan: ScanReading, true_pose=None, time_s: float = 0.0) -> Step:
+    def step(self, odometry, scan: ScanReading, true_pose=None, time_s: float = 0.0,
+             moved: bool | None = None) -> Step:
         """One stop: move by the odometry (SLAM) or take the pose (known mode: the true
-        pose, standing in for an external localisation), detect, fuse."""
+        pose, standing in for an external localisation), detect, fuse. ``moved``: whether
+        the odometry is a move to apply (default: for every stop but the first)."""
         odometry = np.asarray(odometry, dtype=float)
         m = self.mapper
-        if self.index > 0:
-            if m.mode == "slam":
+        if m.mode == "slam":
+            if self.index > 0 if moved is None else moved:
                 m.move(odometry, self.cfg.odometry.covariance(odometry))
-            else:
-                if true_pose is None:
-                    raise ValueError("known-poses mode needs a pose for every scan")
-                m.set_pose(true_pose)
+        elif true_pose is not None:
+            m.set_pose(true_pose)
+        elif self.index > 0:
+            raise ValueError("known-poses mode needs a pose for every scan")
         found = self.detector.detect(self.angles, scan.intensity_v, self.cfg.scan.circular)
         pose_before = m.pose
         n_nis = len(m.nis)
@@ -580,10 +583,15 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
            on_config=None):
     """Re-run detection and mapping from a log's raw scans, with its settings or others.
     Returns (config, steps, detector, skipped lines)."""
-    from .sessionlog import LogReader, decode_mv
+    from .sessionlog import LogError, LogReader, decode_mv
 
     reader = LogReader(log_path)
     h = reader.header
+    files = h.get("files")
+    if not isinstance(h.get("config"), dict):
+        raise LogError(f"{log_path}: the header holds no session config")
+    if not (isinstance(files, dict) and all(isinstance(files.get(k), str) for k in _FILES)):
+        raise LogError(f"{log_path}: the header lacks the texts of the {', '.join(_FILES)} files")
     with tempfile.TemporaryDirectory() as tmp:
         cfg_path = Path(tmp) / (h.get("config_name") or "session.yaml")
         cfg_path.write_text(yaml.safe_dump(h["config"], sort_keys=False), encoding="utf-8")
@@ -601,24 +609,33 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
         try:
             n = int(rec["n_sensors"])
             count = int(rec["count"])
+            if n != cfg.n_sensors:
+                raise ValueError(f"{n} sensor(s), the session has {cfg.n_sensors}")
             mean = decode_mv(rec["mean_mv"], (n, count))
             std = decode_mv(rec["std_mv"], (n, count))
             angles = scan_angles_rad(rec["start_mdeg"], rec["step_mdeg"], count)
             odo = np.asarray(rec["odometry"], dtype=float).reshape(3)
             true_pose = None if rec.get("true_pose") is None else np.asarray(rec["true_pose"], float).reshape(3)
+            here = None if rec.get("odometry_pose") is None else np.asarray(rec["odometry_pose"], float).reshape(3)
             index = int(rec["index"])
-        except (KeyError, TypeError, ValueError) as exc:
+            time_s = float(rec.get("time_s") or 0.0)
+            if not (np.all(np.isfinite(odo)) and (here is None or np.all(np.isfinite(here)))):
+                raise ValueError("odometry is not finite")
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             from .sessionlog import Skipped
 
             reader.skipped.append(Skipped(-1, -1, f"scan record {rec.get('index')!r}: {exc}"))
             continue
         if (rec["start_mdeg"], rec["step_mdeg"], count) != (cfg.scan.start_mdeg, cfg.scan.step_mdeg, cfg.scan.count):
             raise ConfigError(f"{log_path}: scan {index} has other table angles than the session's scan settings")
-        here = rec.get("odometry_pose")
-        if last is not None and index != last + 1 and here is not None and last_pose is not None:
-            odo = _between(np.asarray(last_pose, float), np.asarray(here, float))   # bridge lost scans
+        moved = None
+        gap = index != (0 if last is None else last + 1)
+        if gap and here is not None:
+            # scans were lost before this one: bridge them with the dead-reckoned poses
+            odo = _between(cfg.start_pose if last_pose is None else last_pose, here)
+            moved = True
         last, last_pose = index, here
-        step = session.step(odo, ScanReading(angles, mean, std), true_pose, float(rec.get("time_s", 0.0)))
+        step = session.step(odo, ScanReading(angles, mean, std), true_pose, time_s, moved)
         steps.append(step)
         if on_step:
             on_step(step)

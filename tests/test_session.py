@@ -400,3 +400,37 @@ def test_a_kill_9_mid_session_leaves_every_completed_scan_readable(detector, tmp
     assert len(reader.skipped) <= 1
     _, steps, _, _ = replay(log, detector=detector)
     assert len(steps) == len(scans)
+
+
+def test_a_log_that_lost_its_first_scan_still_starts_from_the_right_place(live, detector, tmp_path):
+    """Without scan 0 the first surviving scan's move is bridged from the start pose with the
+    dead-reckoned pose: the replay ends within a centimetre of the intact one (it lacks that
+    scan's detections; without the bridge it would be off by the whole first move, 15 cm)."""
+    steps, log = live
+    data = log.read_bytes()
+    _, _, offset, length = next(s for s in scan_lines(data) if s[0] == 0)
+    cut = tmp_path / "session.jsonl"
+    cut.write_bytes(data[:offset] + data[offset + length:])
+    _, got, _, _ = replay(cut, detector=detector)
+    assert len(got) == len(steps) - 1
+    assert np.hypot(*(got[-1].pose[:2] - steps[-1].pose[:2])) < 0.01
+
+
+def test_a_log_header_without_its_files_or_config_is_refused(live, tmp_path):
+    from irmap.sessionlog import LogError, LogWriter, read_records
+
+    _, log = live
+    with open(log, "rb") as f:
+        records = list(read_records(f))
+    for drop in ("files", "config"):
+        bad = tmp_path / f"no-{drop}.jsonl"
+        with LogWriter(bad) as w:
+            for rec in records:
+                w.write({k: v for k, v in rec.items() if not (rec["record"] == "header" and k == drop)})
+        with pytest.raises(LogError, match="header"):
+            replay(bad)
+
+
+@pytest.mark.parametrize("offset", ["[.nan, 0]", "[true, 0]", "[5]"])
+def test_a_table_offset_that_is_not_two_finite_numbers_is_refused(offset):
+    assert "table_offset_cm" in config_error([f"robot.table_offset_cm={offset}"])
