@@ -48,6 +48,7 @@ from scipy.stats import chi2
 
 from . import measurement as mm
 from irmap_robot.angles import wrap
+from irmap_robot.rig import compose
 
 __all__ = ["Observation", "LandmarkEstimate", "Mapper", "LANDMARK_TYPES", "compose", "compose_jacobians"]
 
@@ -103,13 +104,6 @@ class _Landmark:
     extent: list = field(default_factory=list)
     radius_m: float = 0.0
     log_posterior: np.ndarray | None = None
-
-
-def compose(pose, u) -> np.ndarray:
-    """pose (+) u: a move u = (dx, dy, dtheta) in the robot's frame."""
-    x, y, th = pose
-    c, s = math.cos(th), math.sin(th)
-    return np.array([x + u[0] * c - u[1] * s, y + u[0] * s + u[1] * c, wrap(th + u[2])])
 
 
 def compose_jacobians(pose, u) -> tuple[np.ndarray, np.ndarray]:
@@ -453,14 +447,21 @@ class Mapper:
         # two confirmed points of a type that the new-landmark gate cannot tell apart are one
         # landmark seen twice: the map keeps the one seen more often
         points = sorted((lm for lm in out if lm.confirmed and lm.type != "plane"), key=lambda lm: -lm.sightings)
+        if len(points) > 1:
+            xy = np.array([lm.mean for lm in points])
+            near = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1)) < _SAME_POINT_M
         for i, a in enumerate(points):
-            for b in points[:i]:
+            for j in np.nonzero(near[i, :i])[0] if i else ():
+                b = points[j]
                 if b.confirmed and b.type in _COMPATIBLE[a.type]:
                     d = a.mean - b.mean
                     if float(d @ np.linalg.solve(a.covariance + b.covariance, d)) <= self.new_gate:
                         a.confirmed = False
                         break
         return [lm for lm in out if lm.confirmed] if confirmed_only else out
+
+
+_SAME_POINT_M = 0.25      # farther apart than this, two points are never one landmark seen twice
 
 
 def _inside_wall(p, wall: LandmarkEstimate, seen, line_m: float = 0.02, gap_m: float = 0.05,
