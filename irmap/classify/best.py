@@ -56,23 +56,29 @@ class TemplateFit:
         step = float(np.median(np.diff(angles)))
         n_shift = max(2, int(math.ceil(self.search_rad / step)))
         offsets = step * np.arange(-n_shift, n_shift + 1)
-        valid = None if mask is None else np.asarray(mask, dtype=float)
+        shifts = _Shifts(scan, mask, n_shift * (_RECENTRES + 1))
+        p = scan.shape[-1]
+        n_fft = 1 << int(np.ceil(np.log2(2 * p)))
+        spectrum = np.fft.rfft(scan, n_fft)
         costs, ranges, azimuths = np.full(4, np.inf), np.full(4, np.nan), np.full(4, np.nan)
         for k, kind in enumerate(TARGET_TYPES):
             r = lib[kind]
             if kind not in types or r.range_m.size < 2:
                 continue
             pairs = self._pairs(lib, kind, level, saturated)
+            products = lib.derived.get(("best", kind))
+            if products is None:
+                products = lib.derived[("best", kind)] = _products(r.scans)
             # start from the whole-scan cross-correlation with this type's likeliest reference:
             # robust where a pattern runs out of the window, where the centre is ambiguous
-            centre = _lag_rad(scan, r.scans[pairs[len(pairs) // 2]], step)
+            centre = _lag(spectrum, _spectrum(lib, kind, int(pairs[len(pairs) // 2]), n_fft), p)
             for _ in range(_RECENTRES):          # follow the optimum if it sits on the window's edge
-                thetas = centre + offsets
-                shifted, m = _shifted(angles, scan, thetas, valid)          # (g, s, p), (g, s|1, p)
-                cost, j, t, g = _fit(shifted, m, r.scans, pairs)
-                if 0 < g < thetas.size - 1:
+                first = centre - n_shift
+                cost, j, t, g = _fit(*shifts.window(first, 2 * n_shift + 1), r.scans, pairs, products)
+                if 0 < g < 2 * n_shift:
                     break
-                centre = thetas[g]
+                centre = first + g
+            thetas = step * (first + np.arange(2 * n_shift + 1))
             theta = _refine(thetas, cost[:, j], g)
             costs[k] = cost[g, j]
             ranges[k] = r.range_m[pairs[j]] + t * (r.range_m[pairs[j] + 1] - r.range_m[pairs[j]])
@@ -93,50 +99,86 @@ class TemplateFit:
         return np.arange(lo, hi + 1)
 
 
-def _lag_rad(scan: np.ndarray, ref: np.ndarray, step: float) -> float:
-    """Shift of ``scan (s, p)`` against ``ref (s, p)`` maximising their cross-correlation."""
-    p = scan.shape[-1]
-    n = 1 << int(np.ceil(np.log2(2 * p)))
-    corr = np.fft.irfft((np.fft.rfft(scan, n) * np.conj(np.fft.rfft(ref, n))).sum(axis=0), n)
+def _spectrum(lib: ReferenceLibrary, kind: str, j: int, n: int) -> np.ndarray:
+    """The conjugate spectrum (s, n // 2 + 1) of reference j of ``kind``, kept with the library."""
+    key = ("best-spectrum", kind, j, n)
+    out = lib.derived.get(key)
+    if out is None:
+        out = lib.derived[key] = np.conj(np.fft.rfft(lib[kind].scans[j], n))
+    return out
+
+
+def _lag(spectrum: np.ndarray, ref_spectrum: np.ndarray, p: int) -> int:
+    """Shift in grid steps of a scan against a reference, both (s, p), maximising their
+    cross-correlation, from the scan's spectrum and the reference's conjugate one."""
+    n = 2 * (spectrum.shape[-1] - 1)
+    corr = np.fft.irfft((spectrum * ref_spectrum).sum(axis=0), n)
     corr = np.concatenate([corr[-(p - 1):], corr[:p]])
-    return float((int(np.argmax(corr)) - (p - 1)) * step)
+    return int(np.argmax(corr)) - (p - 1)
 
 
-def _shifted(angles, scan, thetas, valid=None):
-    """The scan read at a + theta for each theta: (g, s, p), and where that lies inside the
-    window (and inside ``valid (s, p)``, when given): (g, 1, p), or (g, s, p) with ``valid``."""
-    src = angles[None, :] + thetas[:, None]                           # (g, p)
-    out = np.stack([np.interp(src.ravel(), angles, v, left=0.0, right=0.0).reshape(src.shape) for v in scan], axis=1)
-    mask = ((src >= angles[0]) & (src <= angles[-1]))[:, None, :].astype(float)
-    if valid is not None:
-        inside = np.stack([np.interp(src.ravel(), angles, v, left=0.0, right=0.0).reshape(src.shape) for v in valid],
-                          axis=1)
-        mask = mask * (inside > 0.999)
-    return out, mask
+class _Shifts:
+    """A scan ``(s, p)`` read at a + u * step for whole shifts u, with where that lies inside
+    the window and inside ``mask (s, p)`` (all of it when None): zero padding and sliding
+    windows, computed once for every type and shift tried."""
+
+    def __init__(self, scan: np.ndarray, mask: np.ndarray | None, reach: int):
+        s, p = scan.shape
+        self.p, self.pad = p, p + reach + 1
+        w = np.zeros((s, p + 2 * self.pad))
+        w[:, self.pad:self.pad + p] = 1.0 if mask is None else mask
+        o = np.zeros_like(w)
+        o[:, self.pad:self.pad + p] = scan
+        o *= w
+        self.w = np.lib.stride_tricks.sliding_window_view(w, p, axis=1)        # (s, n, p)
+        self.o = np.lib.stride_tricks.sliding_window_view(o, p, axis=1)
+        zero = np.zeros((1,))
+        self.oo = np.concatenate([zero, np.cumsum((o * o).sum(axis=0))])       # running sums
+        self.count = np.concatenate([zero, np.cumsum(w.sum(axis=0))])
+
+    def window(self, first: int, g: int):
+        """For shifts first, first + 1, ... (g of them): the masked scan and the mask, both
+        (g, s p), the sum of the masked scan's squares and the mask's count, both (g,)."""
+        lo = min(max(self.pad + first, 0), self.o.shape[1] - g)
+        rows = slice(lo, lo + g)
+        o = np.ascontiguousarray(self.o[:, rows].transpose(1, 0, 2)).reshape(g, -1)
+        w = np.ascontiguousarray(self.w[:, rows].transpose(1, 0, 2)).reshape(g, -1)
+        ends = np.arange(lo, lo + g)
+        return (o, w, self.oo[ends + self.p] - self.oo[ends],
+                self.count[ends + self.p] - self.count[ends])
 
 
-def _fit(obs, mask, refs, pairs):
+def _products(refs):
+    """What :func:`_fit` needs of a type's references ``(k, s, p)``, per pair (j, j + 1):
+    a, d = r_{j+1} - a, and a², a d, d², each flattened to (k - 1, s p)."""
+    k = refs.shape[0]
+    a = refs[:-1].reshape(k - 1, -1)
+    d = refs[1:].reshape(k - 1, -1) - a
+    return a, d, a * a, a * d, d * d
+
+
+def _fit(o, w, oo, count, refs, pairs, products=None):
     """Best blend of each reference pair at each shift.
 
-    obs (g, s, p), mask (g, 1, p) or (g, s, p), refs (k, s, p), pairs (m,). Returns the cost
-    (g, m) (squared error scaled to the full window), and the best pair j, its blend t, its
-    shift g.
+    o, w (g, s p): the masked observation and the mask at each shift, oo, count (g,): the
+    sums of o^2 and w; refs (k, s, p), pairs (m,). Returns the cost (g, m) (squared error
+    scaled to the full window), and the best pair j, its blend t, its shift g.
+
+    The squared error sum w (o - a - t d)^2 expands into correlations of the observation and
+    the mask with the references, so that each is one matrix product over (s p).
     """
-    a = refs[pairs]                                                    # (m, s, p)
-    d = refs[pairs + 1] - a
-    e = obs[:, None] - a[None]                                         # (g, m, s, p)
-    w = mask[:, None]                                                  # (g, 1, 1, p)
-    ew = e * w
-    num = np.einsum("gmsp,msp->gm", ew, d)
-    den = np.einsum("gsp,msp->gm", np.broadcast_to(mask, obs.shape), d * d)
+    rows = slice(int(pairs[0]), int(pairs[-1]) + 1)                    # pairs run consecutively
+    a, d, aa, ad, dd = [x[rows] for x in (products or _products(refs))]
+    num = o @ d.T - w @ ad.T                                           # sum w (o - a) d
+    den = w @ dd.T                                                     # sum w d^2
+    ee = oo[:, None] - 2.0 * (o @ a.T) + w @ aa.T                      # sum w (o - a)^2
     # blends stay between the pair, except past the farthest reference: one step beyond
     upper = np.where(pairs == refs.shape[0] - 2, 2.0, 1.0)[None, :]
     t = np.clip(np.divide(num, den, out=np.zeros_like(num), where=den > 0), 0.0, upper)
-    sse = np.einsum("gmsp,gmsp->gm", ew, e) - 2 * t * num + t * t * den
-    valid = np.broadcast_to(mask, obs.shape).sum(axis=(1, 2))           # (g,)
-    cost = sse * (obs.shape[1] * obs.shape[2] / np.maximum(valid, 1.0))[:, None]
-    g, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    return cost, int(j), float(t[g, j]), int(g)
+    sse = np.maximum(ee - 2 * t * num + t * t * den, 0.0)
+    cost = sse * (w.shape[1] / np.maximum(count, 1.0))[:, None]
+    gi, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    return cost, int(j), float(t[gi, j]), int(gi)
 
 
 def _refine(thetas, cost, g):
