@@ -45,6 +45,20 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
 
 
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of processes, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected at least 1 process, got {text!r}")
+    return value
+
+
+def _default_workers() -> int:
+    return max(1, min(4, os.cpu_count() or 1))
+
+
 def _seed_range(text: str) -> list[int]:
     try:
         a, _, b = text.partition("-")
@@ -137,6 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      "with the settings it was made with or others (--set).")
     rep.add_argument("log", metavar="LOG", help="a session log (session.jsonl) or the folder holding one")
     rep.add_argument("--out", metavar="DIR", help="write the replayed map and metrics here")
+    rep.add_argument("--workers", type=_workers, default=_default_workers(), metavar="N",
+                     help="processes detecting ahead of the mapper; the map is the same for any N "
+                          "(default: the cores, at most 4)")
     _add_session_options(rep)
 
     exp = sub.add_parser("export", help="export a feature map for navigation",
@@ -440,7 +457,7 @@ def _cmd_replay(args) -> int:
 
     try:
         cfg, steps, detector, skipped = replay(log, args.set, progress=Progress(enabled=not args.quiet),
-                                               on_step=on_step, on_config=on_config)
+                                               on_step=on_step, on_config=on_config, workers=args.workers)
     finally:
         if views.get("rec") is not None:
             views["rec"].disconnect()
@@ -467,7 +484,7 @@ def _cmd_export(args) -> int:
         src = src / "map.json" if (src / "map.json").exists() else src / "session.jsonl"
     truth = None
     if src.suffix == ".jsonl":
-        cfg, steps, _, _ = replay(src, progress=None)
+        cfg, steps, _, _ = replay(src, progress=None, workers=_default_workers())
         landmarks = [lm for lm in (steps[-1].landmarks if steps else []) if lm.confirmed]
         truth = cfg.truth
     else:

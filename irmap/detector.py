@@ -32,6 +32,7 @@ from irmap_robot.angles import difference, wrap
 from irmap_robot.sensor import SensorConfig
 from irmap_robot.world import TARGET_TYPES, TargetSet
 
+from .classify.base import summarize
 from .classify.best import TemplateFit
 from .classify.calibration import Calibration, calibrate, _log_softmax
 from .dataset import ScanSet
@@ -40,7 +41,7 @@ from .protocol import Grid, Lab, ProtocolConfig
 from .references import ReferenceLibrary
 from .segmentation import Return, returns
 
-__all__ = ["Variant", "Detector", "variant_references", "RoomDetection"]
+__all__ = ["Variant", "Detector", "variant_references", "RoomDetection", "detect_stream"]
 
 _SINGLE_TYPES = ("plane", "edge", "cylinder")
 
@@ -128,6 +129,7 @@ class Detector:
         self.calibrations: dict[Variant, Calibration] = {v: calibrate(self.method, lib) for v, lib in libraries.items()}
         first = next(iter(libraries.values()))
         self.window_rad = first.angles_rad
+        self.noise_v = float(np.median([lib.noise_v for lib in libraries.values()]))   # the sensor's
         self.floor_v = floor_v
         self.prominence_v = prominence_v
         self.max_parallax_rad = max_parallax_rad
@@ -214,22 +216,23 @@ class Detector:
 
     def _fit(self, angles_rad, scan_v, ret: Return, circular) -> RoomDetection | None:
         sub, mask, centre = self._window(angles_rad, scan_v, ret, circular)
-        found = self._best(sub, mask, _SINGLE_TYPES, turned=False)
+        summaries = {}
+        found = self._best(sub, mask, _SINGLE_TYPES, turned=False, summaries=summaries)
         peak = float(sub.max())
         limit = self.rms_v + self.rms_fraction * peak
         if found is None or found[0] > limit:
             # no unturned reference explains it: an edge seen off its bisector?
-            turned = self._best(sub, mask, ("edge",), turned=True)
+            turned = self._best(sub, mask, ("edge",), turned=True, summaries=summaries)
             if turned is not None and (found is None or turned[0] < found[0]):
                 found = turned[:5] + (np.minimum(turned[5], found[5]) if found is not None else turned[5],)
         if found is not None and found[0] > limit:
             # a wall cut short by its ends (a pillar's face) has cliffs no reference has:
             # fit a plane to its core alone
             core = mask & (sub >= 0.8 * sub.max(axis=1, keepdims=True))
-            found = min(found, self._best(sub, core, ("plane",), turned=False) or found, key=lambda f: f[0])
+            found = min(found, self._best(sub, core, ("plane",), turned=False, summaries=summaries) or found, key=lambda f: f[0])
             trimmed = self._without_cliffs(sub, mask)
             if trimmed is not None:
-                found = min(found, self._best(sub, trimmed, ("plane",), turned=False) or found, key=lambda f: f[0])
+                found = min(found, self._best(sub, trimmed, ("plane",), turned=False, summaries=summaries) or found, key=lambda f: f[0])
         if found is None:
             return None
         rms, k, range_m, az, variant, per_type = found
@@ -270,9 +273,10 @@ class Detector:
                         out[k, hi - cut + 1:hi + 1] = False
         return out if found else None
 
-    def _best(self, sub, mask, types, turned: bool):
+    def _best(self, sub, mask, types, turned: bool, summaries: dict):
         """The best fit over the unturned variants (or the turned ones): (residual RMS over the
-        mask, type index, range, azimuth in the window, variant, per-type costs (4,)), or None."""
+        mask, type index, range, azimuth in the window, variant, per-type costs (4,)), or None.
+        ``summaries``: holds the window's summary once it is made."""
         best, per_type = None, np.full(4, np.inf)
         for variant, lib in self.libraries.items():
             if bool(variant.edge_orientation_rad) != turned:
@@ -280,7 +284,10 @@ class Detector:
             wanted = tuple(t for t in types if t in variant.types)
             if not wanted:
                 continue
-            costs, ranges, azimuths, _ = self.method.fit(lib, self.window_rad, sub, mask=mask, types=wanted)
+            if not summaries:
+                summaries["window"] = summarize(self.window_rad, sub, self.noise_v)
+            costs, ranges, azimuths, _ = self.method.fit(lib, self.window_rad, sub, summaries["window"],
+                                                         mask=mask, types=wanted)
             per_type = np.minimum(per_type, costs)
             k = int(np.argmin(costs))
             if np.isfinite(costs[k]) and (best is None or costs[k] < best[0]):
@@ -346,3 +353,78 @@ def _intersection(a: Detection, b: Detection):
     az = math.atan2(q[1], q[0])
     polar = np.array([[q[0] / r, q[1] / r], [-q[1] / r ** 2, q[0] / r ** 2]])
     return r, az, polar @ cov_xy @ polar.T
+
+
+# -- many scans: in this process or in a pool of workers -------------------------------------------
+def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, scans, workers: int = 1,
+                  ahead: int = 8, counts: dict | None = None):
+    """``(item, detections)`` for each ``(item, scan (s, p))`` of the iterable ``scans``, in
+    order and as they come (a stream: nothing is read before it is needed).
+
+    With ``workers > 1`` the scans are detected in that many worker processes, each with a
+    copy of the detector, at most ``ahead`` scans per worker beyond the one the caller is
+    at. Workers take a second or two to start; until they are up, this process detects, so a
+    short stream is over before they are needed. A scan's detections do not depend on the
+    scans before it, so they are the same either way. ``counts``, when given, is filled with
+    how many scans were detected ``"here"`` and by the ``"workers"``.
+    """
+    counts = {} if counts is None else counts
+    counts.update(here=0, workers=0)
+    if workers <= 1:
+        for item, scan in scans:
+            counts["here"] += 1
+            yield item, detector.detect(angles_rad, scan, circular)
+        return
+    import collections
+    import multiprocessing
+    import pickle
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        # the detector goes by file: through the pipe it would hold this process up while each
+        # worker imports numpy and scipy
+        path = Path(tmp) / "detector.pickle"
+        path.write_bytes(pickle.dumps(detector, protocol=pickle.HIGHEST_PROTOCOL))
+        pool = multiprocessing.get_context("spawn").Pool(workers, _start_worker, (str(path), angles_rad, circular))
+        ready = pool.apply_async(_worker_ready)
+        up = False
+        pending = collections.deque()
+        try:
+            for item, scan in scans:
+                up = up or (ready.ready() and ready.get())
+                if not up:
+                    counts["here"] += 1
+                    yield item, detector.detect(angles_rad, scan, circular)
+                    continue
+                counts["workers"] += 1
+                pending.append((item, pool.apply_async(_detect_in_worker, (np.asarray(scan, dtype=float),))))
+                if len(pending) > ahead * workers:
+                    item, job = pending.popleft()
+                    yield item, job.get()
+            while pending:
+                item, job = pending.popleft()
+                yield item, job.get()
+        finally:
+            pool.terminate()                 # every result wanted is in; idle or starting workers go
+            pool.join()
+
+
+_WORKER: tuple | None = None
+
+
+def _start_worker(path: str, angles_rad: np.ndarray, circular: bool) -> None:
+    import pickle
+    from pathlib import Path
+
+    global _WORKER
+    _WORKER = (pickle.loads(Path(path).read_bytes()), angles_rad, circular)
+
+
+def _worker_ready() -> bool:
+    return _WORKER is not None
+
+
+def _detect_in_worker(scan: np.ndarray) -> list[RoomDetection]:
+    detector, angles_rad, circular = _WORKER
+    return detector.detect(angles_rad, scan, circular)

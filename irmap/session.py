@@ -27,7 +27,7 @@ from irmap_robot.sensor import SensorConfig, load_sensor_config
 from irmap_robot.simulator import ScanReading
 from irmap_robot.world import TARGET_TYPES, TargetSet, World, load_targets, world_from_config
 
-from .detector import Detector, RoomDetection, Variant, variant_references
+from .detector import Detector, RoomDetection, Variant, detect_stream, variant_references
 from .mapper import LandmarkEstimate, Mapper, Observation
 from .measurement import point_inverse
 from .protocol import Grid, ProtocolConfig, load_protocol_config
@@ -47,7 +47,8 @@ class MappedDetection:
     azimuth_rad); posterior : (4,) over ``TARGET_TYPES``; landmark : the id it was fused
     into, or None; position_m : (2,) where the detection puts the target's reference point
     (wall: the foot of the normal; cylinder: its centre) in the world frame, at the pose
-    estimate before the update
+    estimate before the update; radius_m : a cylinder's radius as its landmark holds it after
+    the update (0 for the other types)
     """
 
     type: str
@@ -57,6 +58,7 @@ class MappedDetection:
     posterior: np.ndarray
     landmark: int | None
     position_m: np.ndarray
+    radius_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -85,6 +87,11 @@ class Step:
     landmarks: list[LandmarkEstimate] = field(default_factory=list)
     nis: list[float] = field(default_factory=list)
     nees: float | None = None
+
+    def slim(self) -> "Step":
+        """This step without its scan and map (``None``): what a session keeps of the steps
+        before the last, so that a long one runs in memory that does not grow with the scans."""
+        return dataclasses.replace(self, scan=None, landmarks=None)
 
 
 # -- configuration ------------------------------------------------------------------------------
@@ -413,10 +420,11 @@ class Session:
         self.angles = cfg.scan.angles_rad()
 
     def step(self, odometry, scan: ScanReading, true_pose=None, time_s: float = 0.0,
-             moved: bool | None = None) -> Step:
+             moved: bool | None = None, found: list[RoomDetection] | None = None) -> Step:
         """One stop: move by the odometry (SLAM) or take the pose (known mode: the true
         pose, standing in for an external localisation), detect, fuse. ``moved``: whether
-        the odometry is a move to apply (default: for every stop but the first)."""
+        the odometry is a move to apply (default: for every stop but the first); ``found``:
+        the scan's detections when they are made elsewhere (:func:`detect_stream`)."""
         odometry = np.asarray(odometry, dtype=float)
         m = self.mapper
         if m.mode == "slam":
@@ -426,14 +434,18 @@ class Session:
             m.set_pose(true_pose)
         elif self.index > 0:
             raise ValueError("known-poses mode needs a pose for every scan")
-        found = self.detector.detect(self.angles, scan.intensity_v, self.cfg.scan.circular)
+        if found is None:
+            found = self.detector.detect(self.angles, scan.intensity_v, self.cfg.scan.circular)
         pose_before = m.pose
         n_nis = len(m.nis)
         obs = [Observation(d.type, d.range_m, d.azimuth_rad, d.covariance, d.posterior,
                            d.radius_m if d.type == "cylinder" else None) for d in found]
         ids = m.update(obs)
+        landmarks = m.estimates(confirmed_only=False)
+        radius = {lm.id: lm.radius_m for lm in landmarks if lm.type == "cylinder"}
         detections = [MappedDetection(d.type, d.range_m, d.azimuth_rad, d.covariance, d.posterior, i,
-                                      _position(pose_before, d, self.cfg.table_offset_m))
+                                      _position(pose_before, d, self.cfg.table_offset_m),
+                                      radius.get(i, 0.0) if d.type == "cylinder" else 0.0)
                       for d, i in zip(found, ids)]
         nees = None
         if true_pose is not None and m.mode == "slam":
@@ -443,7 +455,7 @@ class Session:
             nees = float(e @ np.linalg.solve(cov, e)) if np.linalg.det(cov) > 1e-30 else None
         step = Step(self.index, time_s, odometry, m.pose, m.pose_covariance,
                     None if true_pose is None else np.asarray(true_pose, float), scan, detections,
-                    m.estimates(confirmed_only=False), list(m.nis[n_nis:]), nees)
+                    landmarks, list(m.nis[n_nis:]), nees)
         self.index += 1
         return step
 
@@ -511,8 +523,7 @@ def single_detections(cfg: SessionConfig, steps: list[Step]) -> list:
             if d.type == "plane":
                 out.append(("plane", wall_inverse(s.true_pose, z, cfg.table_offset_m)[0]))
             else:
-                lm = next((l for l in s.landmarks if l.id == d.landmark), None)
-                extra = lm.radius_m if (d.type == "cylinder" and lm is not None) else 0.0
+                extra = d.radius_m if d.type == "cylinder" else 0.0
                 out.append((d.type, point_inverse(s.true_pose, (z[0] + extra, z[1]), cfg.table_offset_m)[0]))
     return out
 
@@ -563,6 +574,8 @@ def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | Non
             reading = rig.scan(sp.start_mdeg, sp.step_mdeg, sp.count)
             truth = getattr(rig, "true_pose", None)
             step = session.step(odo, reading, truth, time.perf_counter() - t0)
+            if steps:
+                steps[-1] = steps[-1].slim()
             steps.append(step)
             if writer:
                 writer.write(_scan_record(step, sp, odo_pose), sync=True)
@@ -580,10 +593,16 @@ def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | Non
 
 
 def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=None, detector=None,
-           on_config=None):
+           on_config=None, workers: int = 1, counts: dict | None = None):
     """Re-run detection and mapping from a log's raw scans, with its settings or others.
-    Returns (config, steps, detector, skipped lines)."""
-    from .sessionlog import LogError, LogReader, decode_mv
+    Returns (config, steps, detector, skipped lines).
+
+    The log is streamed: every step but the last is kept slim (:meth:`Step.slim`), so memory
+    does not grow with the scans' data; ``on_step`` sees each step whole. ``workers``:
+    processes that detect ahead of the mapper (:func:`detect_stream`, which fills
+    ``counts``); the map is the same.
+    """
+    from .sessionlog import LogError, LogReader
 
     reader = LogReader(log_path)
     h = reader.header
@@ -603,6 +622,34 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
     session = Session(cfg, detector)
     steps = []
     last, last_pose = None, None
+    scans = ((item, item[1].intensity_v) for item in _scan_items(reader, cfg, log_path))
+    for (index, reading, odo, true_pose, time_s, here), found in detect_stream(
+            detector, session.angles, cfg.scan.circular, scans, workers, counts=counts):
+        moved = None
+        gap = index != (0 if last is None else last + 1)
+        if gap and here is not None:
+            # scans were lost before this one: bridge them with the dead-reckoned poses
+            odo = _between(cfg.start_pose if last_pose is None else last_pose, here)
+            moved = True
+        last, last_pose = index, here
+        step = session.step(odo, reading, true_pose, time_s, moved, found)
+        if steps:
+            steps[-1] = steps[-1].slim()
+        steps.append(step)
+        if on_step:
+            on_step(step)
+        if progress:
+            progress(len(steps), None, "replay")
+    if progress and steps:
+        progress(len(steps), len(steps), "replay")
+    return cfg, steps, detector, reader.skipped
+
+
+def _scan_items(reader, cfg: SessionConfig, log_path):
+    """The log's scan records as (index, reading, odometry, true pose, time, dead-reckoned
+    pose), streamed; a record that does not parse is added to ``reader.skipped``."""
+    from .sessionlog import Skipped, decode_mv
+
     for rec in reader.records():
         if rec.get("record") != "scan":
             continue
@@ -622,26 +669,11 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
             if not (np.all(np.isfinite(odo)) and (here is None or np.all(np.isfinite(here)))):
                 raise ValueError("odometry is not finite")
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            from .sessionlog import Skipped
-
             reader.skipped.append(Skipped(-1, -1, f"scan record {rec.get('index')!r}: {exc}"))
             continue
         if (rec["start_mdeg"], rec["step_mdeg"], count) != (cfg.scan.start_mdeg, cfg.scan.step_mdeg, cfg.scan.count):
             raise ConfigError(f"{log_path}: scan {index} has other table angles than the session's scan settings")
-        moved = None
-        gap = index != (0 if last is None else last + 1)
-        if gap and here is not None:
-            # scans were lost before this one: bridge them with the dead-reckoned poses
-            odo = _between(cfg.start_pose if last_pose is None else last_pose, here)
-            moved = True
-        last, last_pose = index, here
-        step = session.step(odo, ScanReading(angles, mean, std), true_pose, time_s, moved)
-        steps.append(step)
-        if on_step:
-            on_step(step)
-    if progress and steps:
-        progress(len(steps), len(steps), "replay")
-    return cfg, steps, detector, reader.skipped
+        yield index, ScanReading(angles, mean, std), odo, true_pose, time_s, here
 
 
 def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:

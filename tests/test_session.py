@@ -9,6 +9,7 @@ loop (about 30 stops) rather than the whole of it.
 
 import json
 import math
+import time
 
 import numpy as np
 import pytest
@@ -39,10 +40,12 @@ def detector(cfg):
 
 @pytest.fixture(scope="module")
 def live(cfg, detector, tmp_path_factory):
-    """The short session run live on the simulated rig: (steps, log path)."""
+    """The short session run live on the simulated rig: (every step whole, log path)."""
     log = tmp_path_factory.mktemp("live") / "session.jsonl"
-    steps, _ = run(cfg, cfg.simulated_rig(), log, detector)
-    return steps, log
+    whole = []
+    steps, _ = run(cfg, cfg.simulated_rig(), log, detector, on_step=whole.append)
+    assert [s.index for s in steps] == [s.index for s in whole]
+    return whole, log
 
 
 @pytest.fixture(scope="module")
@@ -150,8 +153,12 @@ def same_maps(a, b):
 
 def test_replay_gives_the_live_session_exactly(cfg, live, detector):
     steps, log = live
-    rcfg, again, _, skipped = replay(log, detector=detector)
+    again = []
+    rcfg, kept, _, skipped = replay(log, detector=detector, on_step=again.append)
     assert skipped == []
+    # only the last step is kept whole: memory does not grow with the scans
+    assert all(s.scan is None and s.landmarks is None for s in kept[:-1])
+    assert kept[-1].scan is not None and [s.index for s in kept] == [s.index for s in again]
     assert rcfg.raw == cfg.raw and rcfg.seed == cfg.seed and rcfg.source == str(log)
     assert len(again) == len(steps)
     for a, b in zip(steps, again):
@@ -163,6 +170,29 @@ def test_replay_gives_the_live_session_exactly(cfg, live, detector):
         if a.landmarks:
             same_maps(a.landmarks, b.landmarks)
     same_maps(steps[-1].landmarks, again[-1].landmarks)
+
+
+def test_replay_with_worker_processes_gives_the_same_map(live, detector):
+    """Detection in two worker processes, started while this one detects the first scans,
+    gives the serial replay's map; the log is long enough that the workers take part."""
+    steps, log = live
+    _, serial, _, _ = replay(log, detector=detector)
+    seen = []
+
+    def slow(step):                  # a slow consumer (a viewer, say) lets the workers start
+        seen.append(step.index)
+        time.sleep(0.3)
+
+    counts = {}
+    _, pooled, _, _ = replay(log, detector=detector, workers=2, on_step=slow, counts=counts)
+    assert counts["workers"] > 0 and counts["here"] + counts["workers"] == len(serial)
+    assert [s.index for s in pooled] == [s.index for s in serial] == seen
+    for a, b in zip(serial, pooled):
+        assert np.array_equal(a.pose, b.pose) and np.array_equal(a.pose_covariance, b.pose_covariance)
+        assert [d.type for d in a.detections] == [d.type for d in b.detections]
+        np.testing.assert_array_equal([(d.range_m, d.azimuth_rad) for d in a.detections],
+                                      [(d.range_m, d.azimuth_rad) for d in b.detections])    # NaN too
+    same_maps(serial[-1].landmarks, pooled[-1].landmarks)
 
 
 def test_replay_in_known_mode_puts_the_robot_at_the_true_poses(known):
@@ -354,8 +384,9 @@ def test_the_session_over_the_emulated_serial_rig_maps_what_the_simulated_run_ma
 
     want, _ = live
     faults = Faults(corrupt_rate=0.01)
+    got = []
     with Emulator(cfg.simulated_rig, faults=faults, seed=3) as emu, SerialRig(emu.port, timeout_s=0.5) as rig:
-        got, _ = run(cfg, rig, tmp_path / "session.jsonl", detector)
+        run(cfg, rig, tmp_path / "session.jsonl", detector, on_step=got.append)
     assert len(got) == len(want)
     for a, b in zip(got, want):
         assert np.array_equal(a.scan.intensity_v, b.scan.intensity_v)
