@@ -1,57 +1,84 @@
-"""Replay throughput: scans per second re-detected and re-mapped from a session log,
-without Rerun and while saving an .rrd, and the .rrd's size per scan.
+"""Replay throughput: scans per second re-detected and re-mapped from a session log, in one
+process and with worker processes, without Rerun and while saving an .rrd; and the .rrd's
+and the log's size per scan.
 
-    python benchmarks/replay.py [LOG]      (default: runs configs/room.yaml once to make one)
+    python benchmarks/replay.py [LOG] [--scans 1000] [--workers N]
 
-Both replays run in this process on the same log, after the references are built (they are
-cached), so the ratio between them is the cost of the Rerun view.
+Without LOG it replays a session of at least ``--scans`` scans of configs/room.yaml (its
+loop scanned every few cm), made once and kept in the reference cache folder ($IRMAP_CACHE,
+else ~/.cache/irmap), since simulating it takes a few minutes. Every replay runs in this
+process on the same log after the references are built, so the ratios between them are
+the cost of the workers' absence and of the Rerun view.
 """
 
-import os
-
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = "1"          # one core, before numpy loads
-
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
 
-from irmap.session import load_session, replay, run
+from irmap.session import load_session, plan, replay, run
 from irmap.viewer import SessionView, open_recording
+
+
+def long_session(scans: int) -> Path:
+    """A log of the room with at least ``scans`` scans, simulated once and cached."""
+    from irmap_robot.config import default_config_path
+
+    folder = Path(os.environ.get("IRMAP_CACHE") or Path.home() / ".cache" / "irmap")
+    log = folder / f"bench-room-{scans}.jsonl"
+    if log.exists():
+        return log
+    path = default_config_path("room.yaml")
+    step_cm = 15.0
+    while True:
+        cfg = load_session(path, [f"trajectory.step_cm={step_cm:.3f}"])
+        if len(plan(cfg)) + 1 >= scans:
+            break
+        step_cm *= 0.9
+    print(f"simulating {len(plan(cfg)) + 1} scans of {path.name} (a scan every {step_cm:.2f} cm) into {log} ...")
+    folder.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    run(cfg, cfg.simulated_rig(), log.with_suffix(".part"))
+    log.with_suffix(".part").rename(log)
+    print(f"  {time.perf_counter() - t0:.0f} s")
+    return log
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("log", nargs="?")
+    ap.add_argument("--scans", type=int, default=1000, help="length of the made-up session (without LOG)")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = ap.parse_args()
-    tmp = Path(tempfile.mkdtemp())
-    if args.log:
-        log = Path(args.log)
-    else:
-        from irmap_robot.config import default_config_path
+    log = Path(args.log) if args.log else long_session(args.scans)
+    cfg, steps, detector, _ = replay(log, workers=1)               # references, caches
+    n = len(steps)
+    timed = {}
 
-        cfg = load_session(default_config_path("room.yaml"))
-        log = tmp / "session.jsonl"
-        run(cfg, cfg.simulated_rig(), log)
-    cfg, steps, detector, _ = replay(log)                     # warm: references, caches
-    t0 = time.perf_counter()
-    _, steps, _, _ = replay(log, detector=detector)
-    plain = time.perf_counter() - t0
-    rrd = tmp / "replay.rrd"
+    def timed_replay(label, **kw):
+        t0 = time.perf_counter()
+        counts = {}
+        replay(log, detector=detector, counts=counts, **kw)
+        timed[label] = time.perf_counter() - t0
+        print(f"{label:<38}: {n / timed[label]:7.1f} scans/s   (detected here {counts['here']}, "
+              f"by workers {counts['workers']})")
+
+    print(f"{n} scans of {log.name} ({cfg.scan.count} positions x {cfg.n_sensors} sensors), "
+          f"{args.workers} worker(s)")
+    timed_replay("replay, one process, no Rerun", workers=1)
+    timed_replay(f"replay, {args.workers} workers, no Rerun", workers=args.workers)
+    rrd = Path(tempfile.mkdtemp()) / "replay.rrd"
     rec = open_recording("irmap-bench", save=rrd)
     view = SessionView(rec, cfg.table_offset_m)
-    view.log_truth(cfg.truth) if cfg.truth is not None else None
-    t0 = time.perf_counter()
-    replay(log, detector=detector, on_step=view.log_step)
+    if cfg.truth is not None:
+        view.log_truth(cfg.truth)
+    timed_replay(f"replay, {args.workers} workers, saving an .rrd", workers=args.workers, on_step=view.log_step)
     rec.disconnect()
-    viewed = time.perf_counter() - t0
-    n = len(steps)
-    print(f"{n} scans of {log.name} ({cfg.scan.count} positions x {steps[0].scan.intensity_v.shape[0]} sensors)")
-    print(f"replay without Rerun : {n / plain:7.1f} scans/s")
-    print(f"replay saving an .rrd: {n / viewed:7.1f} scans/s  ({viewed / plain:.2f} x the time)")
-    print(f".rrd size            : {rrd.stat().st_size / n / 1024:7.1f} KiB per scan")
-    print(f"session log size     : {log.stat().st_size / n / 1024:7.1f} KiB per scan")
+    one, many, viewed = timed.values()
+    print(f"workers against one process: {one / many:.2f} x the speed; the .rrd costs {viewed / many:.2f} x the time")
+    print(f".rrd size        : {rrd.stat().st_size / n / 1024:7.1f} KiB per scan")
+    print(f"session log size : {log.stat().st_size / n / 1024:7.1f} KiB per scan")
 
 
 if __name__ == "__main__":

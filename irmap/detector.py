@@ -22,8 +22,10 @@ apex, cylinder: nearest surface).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -277,17 +279,19 @@ class Detector:
         """The best fit over the unturned variants (or the turned ones): (residual RMS over the
         mask, type index, range, azimuth in the window, variant, per-type costs (4,)), or None.
         ``summaries``: holds the window's summary once it is made."""
-        best, per_type = None, np.full(4, np.inf)
+        best, per_type, prepared = None, np.full(4, np.inf), None
         for variant, lib in self.libraries.items():
             if bool(variant.edge_orientation_rad) != turned:
                 continue
             wanted = tuple(t for t in types if t in variant.types)
             if not wanted:
                 continue
-            if not summaries:
+            if "window" not in summaries:
                 summaries["window"] = summarize(self.window_rad, sub, self.noise_v)
-            costs, ranges, azimuths, _ = self.method.fit(lib, self.window_rad, sub, summaries["window"],
-                                                         mask=mask, types=wanted)
+            if prepared is None:
+                prepared = self.method.prepare(self.window_rad, sub, self.noise_v, summaries["window"], mask)
+            costs, ranges, azimuths, _ = self.method.fit(lib, self.window_rad, sub, mask=mask, types=wanted,
+                                                         prepared=prepared)
             per_type = np.minimum(per_type, costs)
             k = int(np.argmin(costs))
             if np.isfinite(costs[k]) and (best is None or costs[k] < best[0]):
@@ -386,7 +390,8 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
         # worker imports numpy and scipy
         path = Path(tmp) / "detector.pickle"
         path.write_bytes(pickle.dumps(detector, protocol=pickle.HIGHEST_PROTOCOL))
-        pool = multiprocessing.get_context("spawn").Pool(workers, _start_worker, (str(path), angles_rad, circular))
+        with _one_thread_each():
+            pool = multiprocessing.get_context("spawn").Pool(workers, _start_worker, (str(path), angles_rad, circular))
         ready = pool.apply_async(_worker_ready)
         up = False
         pending = collections.deque()
@@ -411,6 +416,24 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
 
 
 _WORKER: tuple | None = None
+_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _one_thread_each():
+    """Workers started in here run their linear algebra on one thread each (they read the
+    environment when numpy loads): the workers are the parallelism, and more threads than
+    cores only slow the small products of the fits."""
+    saved = {k: os.environ.get(k) for k in _THREADS}
+    os.environ.update({k: "1" for k in _THREADS})
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _start_worker(path: str, angles_rad: np.ndarray, circular: bool) -> None:

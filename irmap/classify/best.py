@@ -17,6 +17,7 @@ is tuned to a particular physics: all it knows comes from the reference set.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from ..detection import TARGET_TYPES, UNDECIDED
 from ..references import ReferenceLibrary
 from .base import Estimate, scan_centre
 
-__all__ = ["TemplateFit"]
+__all__ = ["TemplateFit", "Prepared"]
 
 _RECENTRES = 6
 
@@ -47,19 +48,26 @@ class TemplateFit:
         scores = -costs / max(float(costs[k]), 1e-12)
         return Estimate(TARGET_TYPES[k], float(ranges[k]), float(azimuths[k]), scores, saturated)
 
-    def fit(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray, summary=None,
-            mask: np.ndarray | None = None, types=TARGET_TYPES):
-        """Per type (4,): the squared error of the best fit (scaled to the whole window, inf
-        for a type not tried), its range and azimuth; and whether the scan is saturated."""
-        _, level, _ = scan_centre(angles, scan, lib.noise_v, summary=summary)
-        saturated = level >= lib.saturation_v - lib.saturation_tol_v
+    def prepare(self, angles: np.ndarray, scan: np.ndarray, noise_v: float, summary=None,
+                mask: np.ndarray | None = None) -> "Prepared":
+        """What every library's :meth:`fit` of ``scan (s, p)`` under ``mask`` shares."""
+        _, level, _ = scan_centre(angles, scan, noise_v, summary=summary)
         step = float(np.median(np.diff(angles)))
         n_shift = max(2, int(math.ceil(self.search_rad / step)))
-        offsets = step * np.arange(-n_shift, n_shift + 1)
-        shifts = _Shifts(scan, mask, n_shift * (_RECENTRES + 1))
         p = scan.shape[-1]
         n_fft = 1 << int(np.ceil(np.log2(2 * p)))
-        spectrum = np.fft.rfft(scan, n_fft)
+        return Prepared(level, step, n_shift, _Shifts(scan, mask, n_shift * (_RECENTRES + 1)),
+                        np.fft.rfft(scan, n_fft), n_fft)
+
+    def fit(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray, summary=None,
+            mask: np.ndarray | None = None, types=TARGET_TYPES, prepared: "Prepared | None" = None):
+        """Per type (4,): the squared error of the best fit (scaled to the whole window, inf
+        for a type not tried), its range and azimuth; and whether the scan is saturated.
+        ``prepared``: :meth:`prepare`'s result for this scan and mask, when several libraries
+        fit the same window."""
+        pr = prepared or self.prepare(angles, scan, lib.noise_v, summary, mask)
+        level, step, n_shift, shifts, p = pr.level_v, pr.step_rad, pr.n_shift, pr.shifts, scan.shape[-1]
+        saturated = level >= lib.saturation_v - lib.saturation_tol_v
         costs, ranges, azimuths = np.full(4, np.inf), np.full(4, np.nan), np.full(4, np.nan)
         for k, kind in enumerate(TARGET_TYPES):
             r = lib[kind]
@@ -71,7 +79,7 @@ class TemplateFit:
                 products = lib.derived[("best", kind)] = _products(r.scans)
             # start from the whole-scan cross-correlation with this type's likeliest reference:
             # robust where a pattern runs out of the window, where the centre is ambiguous
-            centre = _lag(spectrum, _spectrum(lib, kind, int(pairs[len(pairs) // 2]), n_fft), p)
+            centre = _lag(pr.spectrum, _spectrum(lib, kind, int(pairs[len(pairs) // 2]), pr.n_fft), p)
             for _ in range(_RECENTRES):          # follow the optimum if it sits on the window's edge
                 first = centre - n_shift
                 cost, j, t, g = _fit(*shifts.window(first, 2 * n_shift + 1), r.scans, pairs, products)
@@ -117,6 +125,19 @@ def _lag(spectrum: np.ndarray, ref_spectrum: np.ndarray, p: int) -> int:
     return int(np.argmax(corr)) - (p - 1)
 
 
+@dataclass(frozen=True)
+class Prepared:
+    """A window's fit inputs shared by every library: its central intensity, the grid step,
+    the shifts tried either side, the padded sliding windows, and its spectrum."""
+
+    level_v: float
+    step_rad: float
+    n_shift: int
+    shifts: "_Shifts"
+    spectrum: np.ndarray
+    n_fft: int
+
+
 class _Shifts:
     """A scan ``(s, p)`` read at a + u * step for whole shifts u, with where that lies inside
     the window and inside ``mask (s, p)`` (all of it when None): zero padding and sliding
@@ -149,12 +170,13 @@ class _Shifts:
 
 
 def _products(refs):
-    """What :func:`_fit` needs of a type's references ``(k, s, p)``, per pair (j, j + 1):
-    a, d = r_{j+1} - a, and a², a d, d², each flattened to (k - 1, s p)."""
+    """What :func:`_fit` needs of a type's references ``(k, s, p)``, per pair (j, j + 1) with
+    a = r_j and d = r_{j+1} - r_j, flattened over (s p): [a, d] as (k - 1, 2, s p) and
+    [a², a d, d²] as (k - 1, 3, s p), so that a run of pairs is one matrix without a copy."""
     k = refs.shape[0]
     a = refs[:-1].reshape(k - 1, -1)
     d = refs[1:].reshape(k - 1, -1) - a
-    return a, d, a * a, a * d, d * d
+    return np.stack([a, d], axis=1), np.stack([a * a, a * d, d * d], axis=1)
 
 
 def _fit(o, w, oo, count, refs, pairs, products=None):
@@ -165,20 +187,24 @@ def _fit(o, w, oo, count, refs, pairs, products=None):
     scaled to the full window), and the best pair j, its blend t, its shift g.
 
     The squared error sum w (o - a - t d)^2 expands into correlations of the observation and
-    the mask with the references, so that each is one matrix product over (s p).
+    the mask with the references, so that it takes two matrix products over (s p).
     """
-    rows = slice(int(pairs[0]), int(pairs[-1]) + 1)                    # pairs run consecutively
-    a, d, aa, ad, dd = [x[rows] for x in (products or _products(refs))]
-    num = o @ d.T - w @ ad.T                                           # sum w (o - a) d
-    den = w @ dd.T                                                     # sum w d^2
-    ee = oo[:, None] - 2.0 * (o @ a.T) + w @ aa.T                      # sum w (o - a)^2
-    # blends stay between the pair, except past the farthest reference: one step beyond
-    upper = np.where(pairs == refs.shape[0] - 2, 2.0, 1.0)[None, :]
-    t = np.clip(np.divide(num, den, out=np.zeros_like(num), where=den > 0), 0.0, upper)
-    sse = np.maximum(ee - 2 * t * num + t * t * den, 0.0)
-    cost = sse * (w.shape[1] / np.maximum(count, 1.0))[:, None]
-    gi, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    return cost, int(j), float(t[gi, j]), int(gi)
+    first, m = int(pairs[0]), len(pairs)                               # pairs run consecutively
+    oad, waa = products or _products(refs)
+    g, q = o.shape
+    x = (o @ oad[first:first + m].reshape(2 * m, q).T).reshape(g, m, 2)   # sum o a, sum o d
+    y = (w @ waa[first:first + m].reshape(3 * m, q).T).reshape(g, m, 3)   # sum w a², w a d, w d²
+    num = x[..., 1] - y[..., 1]                                        # sum w (o - a) d
+    den = y[..., 2]                                                    # sum w d^2
+    ee = oo[:, None] - 2.0 * x[..., 0] + y[..., 0]                     # sum w (o - a)^2
+    t = np.clip(num / np.maximum(den, 1e-300), 0.0, 1.0)
+    if first + m == refs.shape[0] - 1:
+        # past the farthest reference the blend may go one step beyond it
+        t[:, -1] = np.clip(num[:, -1] / np.maximum(den[:, -1], 1e-300), 0.0, 2.0)
+    sse = np.maximum(ee - t * (2.0 * num - t * den), 0.0)
+    cost = sse * (q / np.maximum(count, 1.0))[:, None]
+    gi, j = divmod(int(np.argmin(cost)), m)
+    return cost, j, float(t[gi, j]), gi
 
 
 def _refine(thetas, cost, g):
