@@ -440,7 +440,8 @@ class Mapper:
                 post = q / q.sum()
             out.append(LandmarkEstimate(lm.id, lm.type, mean, cov, lm.sightings, lm.sightings >= self.confirm_after,
                                         extent, lm.radius_m, post))
-        walls = [(w, lm.extent) for w, lm in zip(out, self.landmarks) if w.type == "plane" and w.confirmed and lm.extent]
+        walls = [(w, np.asarray(lm.extent, dtype=float)) for w, lm in zip(out, self.landmarks)
+                 if w.type == "plane" and w.confirmed and lm.extent]
         for lm in out:
             if lm.type == "edge" and lm.confirmed and any(_inside_wall(lm.mean, w, seen) for w, seen in walls):
                 lm.confirmed = False
@@ -467,12 +468,12 @@ _SAME_POINT_M = 0.25      # farther apart than this, two points are never one la
 def _inside_wall(p, wall: LandmarkEstimate, seen, line_m: float = 0.02, gap_m: float = 0.05,
                  reach_m: float = 0.3) -> bool:
     """Whether point p (2,) lies on the wall's line with feet of the wall's detections
-    ``seen`` (positions along the line) on both sides of it, more than ``gap_m`` and less
+    ``seen`` (positions along the line, an array) on both sides of it, more than ``gap_m`` and less
     than ``reach_m`` away: the wall goes on through p."""
     rho, phi = wall.mean
     c, s = math.cos(phi), math.sin(phi)
     if abs(p[0] * c + p[1] * s - rho) >= line_m:
         return False
     a = -p[0] * s + p[1] * c
-    d = np.asarray(seen, float) - a
+    d = seen - a
     return bool(np.any((d > gap_m) & (d < reach_m)) and np.any((d < -gap_m) & (d > -reach_m)))
