@@ -89,9 +89,13 @@ def session_blueprint() -> rrb.Blueprint:
 
     Both spatial views have origin ``/`` so that the y-flip logged on ``world`` and ``scan``
     applies (a view rooted at ``world`` would be in that entity's own, unflipped space)."""
+    # the paths are logged a segment a step; the world view shows every segment up to the cursor
+    trail = rrb.VisibleTimeRanges(rrb.VisibleTimeRange(TIMELINES[0], start=rrb.TimeRangeBoundary.infinite(),
+                                                       end=rrb.TimeRangeBoundary.cursor_relative()))
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(name="World", origin="/", contents="world/**"),
+            rrb.Spatial2DView(name="World", origin="/", contents="world/**",
+                              overrides={ENTITIES["path"]: trail, ENTITIES["true_path"]: trail}),
             rrb.Vertical(
                 rrb.Spatial2DView(name="Scan", origin="/", contents="scan/**"),
                 rrb.TimeSeriesView(name="Landmarks", origin="plots/landmarks"),
@@ -292,8 +296,9 @@ class SessionView:
     def _log_robot(self, step: Step) -> None:
         rec = self.rec
         x, y, th = (float(v) for v in step.pose)
-        self._path.append((x, y))
-        rec.log(_E["path"], rr.LineStrips2D([np.array(self._path, dtype=np.float32)], colors=[PATH_COLOR], radii=0.006))
+        # the path grows by one segment a step (the blueprint shows them all up to the cursor),
+        # so a long session costs the same per step
+        self._log_segment(_E["path"], self._path, (x, y), PATH_COLOR, 0.006)
         rec.log(_E["pose"], rr.Arrows2D(origins=[[x, y]], vectors=[[_ARROW_M * np.cos(th), _ARROW_M * np.sin(th)]],
                                         colors=[PATH_COLOR], radii=0.012, labels=["robot"]))
         cov = np.asarray(step.pose_covariance, dtype=float)[:2, :2]
@@ -301,12 +306,16 @@ class SessionView:
                                                        colors=[PATH_COLOR], radii=0.003))
         if step.true_pose is not None:
             tx, ty, tth = (float(v) for v in step.true_pose)
-            self._true_path.append((tx, ty))
-            rec.log(_E["true_path"], rr.LineStrips2D([np.array(self._true_path, dtype=np.float32)],
-                                                     colors=[TRUE_PATH_COLOR], radii=0.004))
+            self._log_segment(_E["true_path"], self._true_path, (tx, ty), TRUE_PATH_COLOR, 0.004)
             rec.log(_E["true_pose"], rr.Arrows2D(origins=[[tx, ty]],
                                                  vectors=[[_ARROW_M * np.cos(tth), _ARROW_M * np.sin(tth)]],
                                                  colors=[TRUE_PATH_COLOR], radii=0.008, labels=["true"]))
+
+    def _log_segment(self, entity: str, last: list, xy, color, radius: float) -> None:
+        """From the previous point (kept in ``last``) to ``xy``; the first step logs the point."""
+        start = last[0] if last else xy
+        last[:] = [xy]
+        self.rec.log(entity, rr.LineStrips2D([np.array([start, xy], dtype=np.float32)], colors=[color], radii=radius))
 
     def _log_landmarks(self, landmarks: list[LandmarkEstimate]) -> None:
         rec = self.rec

@@ -164,9 +164,12 @@ def test_walls_are_segments_of_the_line_over_their_extent(rrd):
 
 def test_robot_path_pose_and_covariance(rrd):
     data = read(rrd)
+    # one segment a step, from the previous pose: the blueprint's time range joins them
     paths = rows(data, ENTITIES["path"], "LineStrips2D:strips")
-    assert [len(p[0]) for p in paths] == [1, 2, 3]
-    np.testing.assert_allclose(paths[2][0], [[0.1 * k, 0.05 * k] for k in range(3)], atol=1e-6)
+    assert [len(p) for p in paths] == [1, 1, 1]
+    np.testing.assert_allclose([p[0] for p in paths],
+                               [[[0.1 * max(k - 1, 0), 0.05 * max(k - 1, 0)], [0.1 * k, 0.05 * k]] for k in range(3)],
+                               atol=1e-6)
     np.testing.assert_allclose(rows(data, ENTITIES["pose"], "Arrows2D:origins")[1], [[0.1, 0.05]], atol=1e-6)
     np.testing.assert_allclose(rows(data, ENTITIES["true_pose"], "Arrows2D:origins")[1], [[0.11, 0.06]], atol=1e-6)
     (ring,) = rows(data, ENTITIES["pose_covariance"], "LineStrips2D:strips")[1]
