@@ -4,8 +4,8 @@
 #
 #   docs/figures/rerun_screenshot.sh SESSION.rrd OUT.png [WIDTHxHEIGHT]   (default 1600x1000)
 #
-# e.g. irmap replay logs/sample/session.jsonl --out logs/shot -q
-#      docs/figures/rerun_screenshot.sh logs/shot/session.rrd docs/figures/rerun_view.png
+# e.g. irmap run --config configs/room.yaml -q        (writes logs/room-seed0/session.rrd)
+#      docs/figures/rerun_screenshot.sh logs/room-seed0/session.rrd docs/figures/rerun_view.png
 #
 # Needs `rerun` on PATH (the rerun-sdk the project depends on; it bundles the web viewer) and
 # the Debian packages chromium and python3 (standard library only). No display and no GPU:
@@ -14,7 +14,8 @@
 # How: `rerun --serve-web` serves the web viewer and the recording (gRPC) on free ports of
 # 127.0.0.1; headless Chromium, driven over the DevTools protocol on a pipe, opens the viewer,
 # waits until its canvas is shown and then until two screenshots 2 s apart are identical (the
-# recording has loaded and the views have settled), and writes the last one. About 20-35 s.
+# recording has loaded and the views have settled), and writes the last one. About 20-35 s
+# for the sample session, 1-2 minutes for a whole room session.
 # The viewer marks the picture "Software rasterizer" (SwiftShader), and the height it gives the
 # time panel at the bottom varies from run to run (about 150 or 250 px at 1000 px, as the data
 # arrive before or after the panel is first laid out): run it again for the other.
