@@ -94,6 +94,28 @@ class LandmarkEstimate:
     type_posterior: np.ndarray | None = None
 
 
+class _Feet:
+    """A wall's feet: where along its line each sighting fell, appended in amortised O(1) and
+    read as one array, so that a wall seen thousands of times costs the map no more a step."""
+
+    def __init__(self):
+        self._buf = np.empty(16)
+        self._n = 0
+
+    def append(self, along_m: float) -> None:
+        if self._n == self._buf.size:
+            self._buf = np.concatenate([self._buf, np.empty(self._buf.size)])
+        self._buf[self._n] = along_m
+        self._n += 1
+
+    def __len__(self) -> int:
+        return self._n
+
+    @property
+    def values(self) -> np.ndarray:
+        return self._buf[:self._n]
+
+
 @dataclass
 class _Landmark:
     id: int
@@ -101,7 +123,7 @@ class _Landmark:
     slot: int                      # SLAM: index of the first state row; known mode: -1
     sightings: int = 1
     ekf: ExtendedKalmanFilter | None = None
-    extent: list = field(default_factory=list)
+    extent: _Feet = field(default_factory=_Feet)
     radius_m: float = 0.0
     log_posterior: np.ndarray | None = None
 
@@ -433,15 +455,16 @@ class Mapper:
         out = []
         for lm in self.landmarks:
             mean, cov = self._mean_cov(lm)
-            extent = (min(lm.extent), max(lm.extent)) if lm.extent else None
+            feet = lm.extent.values
+            extent = (float(feet.min()), float(feet.max())) if feet.size else None
             post = None
             if lm.log_posterior is not None:
                 q = np.exp(lm.log_posterior - lm.log_posterior.max())
                 post = q / q.sum()
             out.append(LandmarkEstimate(lm.id, lm.type, mean, cov, lm.sightings, lm.sightings >= self.confirm_after,
                                         extent, lm.radius_m, post))
-        walls = [(w, np.asarray(lm.extent, dtype=float)) for w, lm in zip(out, self.landmarks)
-                 if w.type == "plane" and w.confirmed and lm.extent]
+        walls = [(w, lm.extent.values) for w, lm in zip(out, self.landmarks)
+                 if w.type == "plane" and w.confirmed and len(lm.extent)]
         for lm in out:
             if lm.type == "edge" and lm.confirmed and any(_inside_wall(lm.mean, w, seen) for w, seen in walls):
                 lm.confirmed = False
