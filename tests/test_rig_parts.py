@@ -141,3 +141,38 @@ def test_room_world_from_yaml_and_a_scan_of_its_nearest_wall(tmp_path):
     bad.write_text(default_config_path("room.yaml").read_text().replace("radius_cm: 4.8, material", "radius_cm: -4.8, material", 1))
     with pytest.raises(ConfigError, match=r"world\.cylinders\[0\]\.radius_cm"):
         load_world(bad)
+
+
+def test_cast_fans_gives_the_same_hits_for_any_superset_of_the_visible_surfaces():
+    """Each fan is tested only against the surfaces it may see; handing cast_fans what
+    World.bearings and visible_surfaces work out, or every surface, changes nothing."""
+    from irmap_robot.config import default_config_path
+    from irmap_robot.world import load_world
+
+    world = load_world(default_config_path("room.yaml"))
+    rng = np.random.default_rng(1)
+    origins = rng.uniform([0.2, 0.2], [3.8, 2.8], (300, 2))
+    angles = rng.uniform(-np.pi, np.pi, (300, 1)) + np.radians(np.linspace(-12.0, 12.0, 31))
+    plain = world.cast_fans(origins, angles)
+    assert np.isfinite(plain.distance_m).all()
+    view = world.visible_surfaces(origins, angles[:, 0], angles[:, -1], world.bearings(origins))
+    assert view.sum(axis=1).mean() < 0.5 * world.n_surfaces          # a narrow fan sees a few
+    for visible in (view, np.ones((300, world.n_surfaces), dtype=bool)):
+        hits = world.cast_fans(origins, angles, visible)
+        for a, b in zip((plain.distance_m, plain.cos_incidence, plain.material, plain.surface),
+                        (hits.distance_m, hits.cos_incidence, hits.material, hits.surface)):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_electronics_read_in_chunks_is_one_draw_of_all_the_samples():
+    """read() converts a few thousand samples at a time; the noise comes in the order of one
+    draw of shape power.shape + (samples,), so the readings are those of that draw."""
+    from irmap_robot.sensor import load_sensor_config
+
+    e = load_sensor_config().electronics
+    power = np.random.default_rng(0).uniform(0.0, 30.0, (2, 700))      # 140,000 samples
+    mean, std = e.read(power, np.random.default_rng(7))
+    noise = np.random.default_rng(7).normal(0.0, e.noise_sigma_v, power.shape + (e.samples_per_position,))
+    q = e.quantise(np.clip((e.gain_v_m2 * power + e.offset_v)[..., None] + noise, e.floor_v, e.saturation_v))
+    np.testing.assert_array_equal(mean, q.mean(axis=-1))
+    np.testing.assert_array_equal(std, q.std(axis=-1, ddof=1))

@@ -19,6 +19,8 @@ import numpy as np
 
 __all__ = ["Electronics"]
 
+_CHUNK_SAMPLES = 16384       # samples converted together by Electronics.read
+
 
 @dataclass(frozen=True)
 class Electronics:
@@ -63,15 +65,25 @@ class Electronics:
 
         power : (...) two-way return; returns two arrays of the same shape, in volts. With
         one sample the standard deviation is 0.
+
+        The elements are read in order, a chunk of about _CHUNK_SAMPLES samples at a time (the
+        samples stay in cache): the noise is drawn in the same order as in one draw of shape
+        ``power.shape + (samples,)``, and each element's mean and deviation are its own.
         """
         n = self.samples_per_position if samples is None else int(samples)
         if n < 1:
             raise ValueError("samples must be >= 1")
         power = np.asarray(power, dtype=float)
-        clean = self.gain_v_m2 * power + self.offset_v
-        noise = rng.normal(0.0, self.noise_sigma_v, size=power.shape + (n,))
-        v = np.clip(clean[..., None] + noise, self.floor_v, self.saturation_v)
-        q = self.quantise(v)
-        mean = q.mean(axis=-1)
-        std = q.std(axis=-1, ddof=1) if n > 1 else np.zeros_like(mean)
-        return mean, std
+        flat = power.reshape(-1)
+        mean, std = np.empty(flat.size), np.empty(flat.size)
+        step = max(1, _CHUNK_SAMPLES // n)
+        for lo in range(0, flat.size, step):
+            b = slice(lo, lo + step)
+            clean = self.gain_v_m2 * flat[b] + self.offset_v
+            noise = rng.normal(0.0, self.noise_sigma_v, size=clean.shape + (n,))
+            q = self.quantise(np.clip(clean[:, None] + noise, self.floor_v, self.saturation_v))
+            mean[b] = q.mean(axis=-1)
+            if n > 1:
+                std[b] = q.std(axis=-1, ddof=1)
+        mean = mean.reshape(power.shape)[()]
+        return mean, std.reshape(power.shape)[()] if n > 1 else np.zeros_like(mean)

@@ -11,6 +11,7 @@ averaging). The vertical is uniform: targets are taller than the beam.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -38,6 +39,7 @@ class ScanReading:
 
 
 _BISECTIONS = 8      # a surface boundary inside a ray cell is located to 1/256 of the cell
+_CHUNK_RAYS = 32768  # rays taken together by _per_ray
 
 
 def return_power(world: World, origins_m: np.ndarray, look_rad: np.ndarray, sensor: SensorConfig) -> np.ndarray:
@@ -56,24 +58,29 @@ def return_power(world: World, origins_m: np.ndarray, look_rad: np.ndarray, sens
     m = n * p
     origins = origins_m.reshape(m, 2)
     angles = (np.broadcast_to(look_rad, (n, p)).reshape(m, 1) + fan.offsets_rad[None, :])
-    hits = world.cast_fans(origins, angles)
+    view = world.bearings(origins)                # every cast below starts from these origins
+    # the fan's offsets ascend: its first and last rays bound it
+    hits = world.cast_fans(origins, angles, world.visible_surfaces(origins, angles[:, 0], angles[:, -1], view))
     g = _per_ray(world, hits)
     power = g @ fan.weights
     change = hits.surface[:, 1:] != hits.surface[:, :-1]
     fi, ki = np.nonzero(change)
     if fi.size:
         step = fan.offsets_rad[1] - fan.offsets_rad[0]
+        cell_o, cell_rad = origins[fi], angles[fi, ki]
+        # every ray below lies in its cell: what each cell can see is worked out once
+        seen = world.visible_surfaces(cell_o, cell_rad, cell_rad + step, (view[0][fi], view[1][fi]))
         lo, hi = np.zeros(fi.size), np.ones(fi.size)
         left_surface = hits.surface[fi, ki]
         for _ in range(_BISECTIONS):
             mid = 0.5 * (lo + hi)
-            h = world.cast(origins[fi], angles[fi, ki] + mid * step)
+            h = world.cast(cell_o, cell_rad + mid * step, seen)
             same = h.surface == left_surface
             lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
         tau = 0.5 * (lo + hi)
         # each side of the boundary by its own trapezoid, ending on the last bisection ray
-        g_left = _per_ray(world, world.cast(origins[fi], angles[fi, ki] + lo * step))
-        g_right = _per_ray(world, world.cast(origins[fi], angles[fi, ki] + hi * step))
+        ends = _per_ray(world, world.cast_fans(cell_o, cell_rad[:, None] + np.stack([lo, hi], axis=1) * step, seen))
+        g_left, g_right = ends[:, 0], ends[:, 1]
         cell = fan.weights.copy()
         cell[[0, -1]] *= 2.0                      # the full (unhalved) trapezoid weights
         wk, wk1 = cell[ki], cell[ki + 1]
@@ -81,29 +88,39 @@ def return_power(world: World, origins_m: np.ndarray, look_rad: np.ndarray, sens
         split = 0.5 * tau * (wk * g[fi, ki] + wt * g_left) + 0.5 * (1 - tau) * (wt * g_right + wk1 * g[fi, ki + 1])
         np.add.at(power, fi, split - 0.5 * (wk * g[fi, ki] + wk1 * g[fi, ki + 1]))
     power = np.clip(power, 0.0, None).reshape(n, p)
-    return power + glint_power(world, origins_m, look_rad, sensor)
+    return power + glint_power(world, origins_m, look_rad, sensor, view)
 
 
 def _per_ray(world: World, hits) -> np.ndarray:
     """f(i) / d**2 of every ray; circles return only their diffuse part here (their
-    specular glint is integrated in :func:`glint_power`)."""
+    specular glint is integrated in :func:`glint_power`); 0 for a miss. Rays are taken
+    _CHUNK_RAYS at a time, so that the temporaries stay in cache."""
     diffuse, specular, shininess = world.material_table()
-    out = np.zeros(hits.distance_m.shape)
-    hit = hits.material >= 0
-    mat = hits.material[hit]
-    spec = np.where(hits.surface[hit] < world.seg_start_m.shape[0], specular[mat], 0.0)
-    strength = return_strength(hits.cos_incidence[hit], diffuse[mat], spec, shininess[mat])
-    out[hit] = strength / np.square(hits.distance_m[hit])
-    return out
+    mat = np.concatenate([world.seg_material, world.circle_material]).astype(int)
+    diffuse, shininess = diffuse[mat], shininess[mat]              # per surface: (n_surfaces,)
+    specular = np.where(np.arange(mat.size) < world.seg_start_m.shape[0], specular[mat], 0.0)
+    surf, cos_i = hits.surface.reshape(-1), hits.cos_incidence.reshape(-1)
+    dist = hits.distance_m.reshape(-1)
+    out = np.zeros(surf.size)
+    for lo in range(0, surf.size, _CHUNK_RAYS):
+        b = slice(lo, lo + _CHUNK_RAYS)
+        hit = surf[b] >= 0
+        if not hit.all():                         # a miss returns nothing: take the hits only
+            b = lo + np.flatnonzero(hit)
+        s = surf[b]
+        out[b] = return_strength(cos_i[b], diffuse[s], specular[s], shininess[s]) / np.square(dist[b])
+    return out.reshape(hits.surface.shape)
 
 
+@lru_cache(maxsize=64)
 def _lobe_integral(shininess: float) -> float:
     """Integral of max(cos 2i, 0)**shininess over the incidence angle i (radians)."""
     i = np.linspace(-np.pi / 4, np.pi / 4, 20001)
     return float(np.trapezoid(np.cos(2 * i) ** shininess, i))
 
 
-def glint_power(world: World, origins_m: np.ndarray, look_rad: np.ndarray, sensor: SensorConfig) -> np.ndarray:
+def glint_power(world: World, origins_m: np.ndarray, look_rad: np.ndarray, sensor: SensorConfig,
+                bearings: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """The specular return of cylinders, integrated analytically: ``(n_sensors, p)``.
 
     A cylinder of radius a whose axis is D away meets the ray towards its axis at normal
@@ -111,6 +128,7 @@ def glint_power(world: World, origins_m: np.ndarray, look_rad: np.ndarray, senso
     spans a sliver of the beam (0.2 deg at 50 cm) that no practical ray fan resolves. Its
     integral over ray angle is specular * (a / D) * L(shininess) / (D - a)**2, weighted by
     the two-way beam towards the axis; the glint counts only when nothing hides that point.
+    ``bearings``: :meth:`World.bearings` of ``origins_m.reshape(-1, 2)``, when at hand.
     """
     n, p, _ = origins_m.shape
     out = np.zeros((n, p))
@@ -119,7 +137,7 @@ def glint_power(world: World, origins_m: np.ndarray, look_rad: np.ndarray, senso
         return out
     specular = np.array([world.materials[k].specular for k in world.circle_material])
     shininess = np.array([world.materials[k].shininess for k in world.circle_material])
-    lobes = np.array([_lobe_integral(s) if sp > 0 else 0.0 for s, sp in zip(shininess, specular)])
+    lobes = np.array([_lobe_integral(float(s)) if sp > 0 else 0.0 for s, sp in zip(shininess, specular)])
     fan = sensor.fan
     density_norm = np.sum(sensor.emitter.gain(fan.offsets_rad) * sensor.detector.gain(fan.offsets_rad)) * (
         fan.offsets_rad[1] - fan.offsets_rad[0])
@@ -137,7 +155,9 @@ def glint_power(world: World, origins_m: np.ndarray, look_rad: np.ndarray, senso
         if not live.any():
             continue
         idx = np.nonzero(live)[0]
-        seen = world.cast(o[idx], bearing[idx]).surface == n_seg + j
+        visible = None if bearings is None else world.visible_surfaces(
+            o[idx], bearing[idx], bearing[idx], (bearings[0][idx], bearings[1][idx]))
+        seen = world.cast(o[idx], bearing[idx], visible).surface == n_seg + j
         idx = idx[seen]
         dd = dist[idx]
         out.reshape(-1)[idx] += w[idx] * specular[j] * (a / dd) * lobes[j] / np.square(dd - a)

@@ -29,7 +29,7 @@ __all__ = ["World", "Hits", "TARGET_TYPES", "TargetSet", "target_world", "load_t
 
 TARGET_TYPES = ("plane", "corner", "edge", "cylinder")
 _EPS_M = 1e-9
-_CHUNK_RAYS = 65536
+_CHUNK_RAYS = 32768      # rays cast together: the working arrays of a chunk stay in cache
 
 
 @dataclass(frozen=True)
@@ -148,46 +148,106 @@ class World:
     def n_surfaces(self) -> int:
         return self.seg_start_m.shape[0] + self.circle_center_m.shape[0]
 
-    def cast(self, origins_m: np.ndarray, directions_rad: np.ndarray) -> Hits:
-        """Nearest hit of each ray: ``origins_m (k, 2)``, ``directions_rad (k,)``."""
+    def cast(self, origins_m: np.ndarray, directions_rad: np.ndarray,
+             visible: np.ndarray | None = None) -> Hits:
+        """Nearest hit of each ray: ``origins_m (k, 2)``, ``directions_rad (k,)``; ``visible``
+        (k, n_surfaces) as in :meth:`cast_fans`."""
         o = np.asarray(origins_m, dtype=float).reshape(-1, 2)
         a = np.asarray(directions_rad, dtype=float).reshape(-1, 1)
-        hits = self.cast_fans(o, a)
+        hits = self.cast_fans(o, a, visible)
         return Hits(*(x[:, 0] for x in (hits.distance_m, hits.cos_incidence, hits.material, hits.surface)))
 
-    def cast_fans(self, origins_m: np.ndarray, angles_rad: np.ndarray) -> Hits:
+    def cast_fans(self, origins_m: np.ndarray, angles_rad: np.ndarray,
+                  visible: np.ndarray | None = None) -> Hits:
         """Nearest hits of fans of rays that share an origin.
 
-        origins_m : (m, 2) one origin per fan; angles_rad : (m, r) the fan's ray angles.
-        Returns arrays of shape (m, r). Fans are processed in chunks; a surface is tested
-        only against the chunks whose fans can see it (angular overlap), which keeps the cost
-        near the number of surfaces actually in view.
+        origins_m : (m, 2) one origin per fan; angles_rad : (m, r) the fan's ray angles;
+        visible : (m, n_surfaces) bool, the surfaces each fan may hit: any superset of those
+            its rays do hit gives the same answer. By default :meth:`visible_surfaces` over
+            the fan's angular range; a caller casting many fans from the same origins within
+            known bounds (the bisection of a beam's boundary) works it out once and passes it.
+        Returns arrays of shape (m, r). Fans are cast in chunks of about _CHUNK_RAYS rays, so
+        that the working arrays stay in cache, and each fan's rays are tested only against
+        its own visible surfaces (:func:`_nearest_segments`, :func:`_nearest_circles`): the
+        cost is about rays x surfaces in view, a few of the room's surfaces for a narrow beam.
         """
         o = np.asarray(origins_m, dtype=float).reshape(-1, 2)
         ang = np.asarray(angles_rad, dtype=float)
         ang = ang.reshape(o.shape[0], -1)
         m, r = ang.shape
-        dist = np.full((m, r), np.inf)
-        cos_i = np.zeros((m, r))
-        surf = np.full((m, r), -1, dtype=int)
-        if self.n_surfaces and m:
-            centre, half = self._bearings(o)                          # (m, n_surfaces)
-            mid = 0.5 * (ang.max(axis=1) + ang.min(axis=1))
-            spread = 0.5 * (ang.max(axis=1) - ang.min(axis=1))
-            gap = np.abs(wrap(centre - mid[:, None]))
-            visible = gap <= half + spread[:, None] + 1e-9            # (m, n_surfaces)
-            self._cull_back_faces(o, visible)
-            step = max(1, _CHUNK_RAYS // max(r, 1))
-            for lo in range(0, m, step):
-                sl = slice(lo, min(m, lo + step))
-                cols = np.nonzero(visible[sl].any(axis=0))[0]
-                if cols.size:
-                    self._cast_block(o[sl], ang[sl], cols, dist[sl], cos_i[sl], surf[sl])
-        mat = np.where(surf >= 0, self._surface_material()[np.maximum(surf, 0)], -1)
-        return Hits(dist, cos_i, mat, surf)
+        if not (self.n_surfaces and m and r):
+            miss = np.full((m, r), -1, dtype=int)
+            return Hits(np.full((m, r), np.inf), np.zeros((m, r)), miss, miss.copy())
+        hits = Hits(np.empty((m, r)), np.empty((m, r)), np.empty((m, r), dtype=int), np.empty((m, r), dtype=int))
+        step = max(1, _CHUNK_RAYS // r)
+        for lo in range(0, m, step):
+            sl = slice(lo, min(m, lo + step))
+            if visible is None:
+                seen = self.visible_surfaces(o[sl], ang[sl].min(axis=1), ang[sl].max(axis=1))
+            else:
+                seen = visible[sl]
+            self._cast_chunk(o[sl], ang[sl], seen,
+                             [x[sl] for x in (hits.distance_m, hits.cos_incidence, hits.material, hits.surface)])
+        return hits
 
-    def _cull_back_faces(self, o: np.ndarray, visible: np.ndarray) -> None:
-        """Drop polygon edges that cannot be a ray's first hit on their polygon.
+    def _cast_chunk(self, o: np.ndarray, ang: np.ndarray, visible: np.ndarray, out: list[np.ndarray]) -> None:
+        """Fill ``out``: distance_m, cos_incidence, material, surface (as in :class:`Hits`),
+        each (g, r), for the fans ``o (g, 2)``, ``ang (g, r)`` that may hit ``visible (g, n)``.
+        Fans that see nothing miss, and are not cast."""
+        live = np.flatnonzero(visible.any(axis=1))
+        if live.size < o.shape[0]:
+            for x, miss in zip(out, (np.inf, 0.0, -1, -1)):
+                x.fill(miss)
+            if live.size:
+                part = [np.empty((live.size, ang.shape[1]), dtype=x.dtype) for x in out]
+                self._cast_chunk(o[live], ang[live], visible[live], part)
+                for x, y in zip(out, part):
+                    x[live] = y
+            return
+        dist, cos_i, mat, surf = out
+        n_seg = self.seg_start_m.shape[0]
+        edge_m = self.seg_end_m - self.seg_start_m
+        ux, uy = np.cos(ang), np.sin(ang)
+        dist.fill(np.inf)
+        surf.fill(-1)
+        cos_num = np.zeros(ang.shape)                  # cos_incidence times the surface's scale
+        if n_seg:
+            _nearest_segments(o, ux, uy, visible[:, :n_seg], self.seg_start_m, edge_m, dist, surf, cos_num)
+        if self.circle_center_m.shape[0]:
+            _nearest_circles(o, ux, uy, visible[:, n_seg:], self.circle_center_m, self.circle_radius_m,
+                             n_seg, dist, surf, cos_num)
+        # the scale: a segment's length, a circle's radius; 1 for a miss (-1: the last entry)
+        scale = np.concatenate([np.hypot(edge_m[:, 0], edge_m[:, 1]), self.circle_radius_m, [1.0]])
+        np.divide(np.abs(cos_num), scale[surf], out=cos_i)
+        mat[...] = np.append(self._surface_material(), -1)[surf]
+
+    def bearings(self, origins_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where every surface lies seen from each origin: ``(centre_rad, half_width_rad)``,
+        each (m, n_surfaces). A polygon edge that cannot be a first hit from there (see
+        :meth:`_cull_back_faces`) gets half-width -inf: no fan sees it."""
+        o = np.asarray(origins_m, dtype=float).reshape(-1, 2)
+        centre, half = self._bearings(o)
+        self._cull_back_faces(o, half)
+        return centre, half
+
+    def visible_surfaces(self, origins_m: np.ndarray, lo_rad: np.ndarray, hi_rad: np.ndarray,
+                         bearings: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Which surfaces a ray from each origin with an angle in [lo, hi] may hit first.
+
+        origins_m : (m, 2); lo_rad, hi_rad : (m,) the bounds of each fan;
+        bearings : :meth:`bearings` of these origins, when already at hand.
+        Returns (m, n_surfaces) bool: the surface lies (within 1e-9 rad) in the fan's
+        angular range and, for a polygon edge, faces the origin.
+        """
+        centre, half = self.bearings(origins_m) if bearings is None else bearings
+        mid = 0.5 * (hi_rad + lo_rad)
+        spread = 0.5 * (hi_rad - lo_rad)
+        gap = np.abs(wrap(centre - mid[:, None]))
+        return gap <= half + spread[:, None] + 1e-9
+
+    def _cull_back_faces(self, o: np.ndarray, half: np.ndarray) -> None:
+        """Set to -inf the half-width ``half (m, n)`` of polygon edges that cannot be a ray's
+        first hit on their polygon.
 
         A ray from outside a polygon first crosses its boundary inwards, so it meets an edge
         from the edge's exterior side; from inside it meets one from the interior side. An
@@ -199,7 +259,7 @@ class World:
             a, e = self.seg_start_m[segs], self.seg_end_m[segs] - self.seg_start_m[segs]
             left = (e[None, :, 0] * (o[:, None, 1] - a[None, :, 1])
                     - e[None, :, 1] * (o[:, None, 0] - a[None, :, 0])) > 0   # origin on interior side
-            visible[:, segs] &= left == inside[:, None]
+            half[:, segs] = np.where(left == inside[:, None], half[:, segs], -np.inf)
 
     def _surface_material(self) -> np.ndarray:
         return np.concatenate([self.seg_material, self.circle_material]).astype(int)
@@ -222,43 +282,89 @@ class World:
             parts_h.append(np.where(dn > self.circle_radius_m[None, :], np.arcsin(ratio), np.pi))
         return np.concatenate(parts_c, axis=1), np.concatenate(parts_h, axis=1)
 
-    def _cast_block(self, o, ang, cols, dist, cos_i, surf):
-        """Test the fans ``o (g, 2)``, ``ang (g, r)`` against the surfaces ``cols``."""
-        n_seg = self.seg_start_m.shape[0]
-        ux, uy = np.cos(ang)[:, :, None], np.sin(ang)[:, :, None]       # (g, r, 1)
-        seg = cols[cols < n_seg]
-        if seg.size:
-            a, b = self.seg_start_m[seg], self.seg_end_m[seg]
-            ex, ey = (b - a)[:, 0], (b - a)[:, 1]                          # (s,)
-            ax = a[None, :, 0] - o[:, 0:1]                                 # (g, s)
-            ay = a[None, :, 1] - o[:, 1:2]
-            tnum = (ax * ey - ay * ex)[:, None, :]                         # (g, 1, s): per fan
-            denom = ux * ey - uy * ex                                      # (g, r, s)
-            snum = ax[:, None, :] * uy - ay[:, None, :] * ux
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = tnum / denom
-                sfrac = snum / denom
-            t = np.where((t > _EPS_M) & (sfrac >= 0.0) & (sfrac <= 1.0), t, np.inf)
-            j = np.argmin(t, axis=2)                                       # (g, r)
-            tj = np.take_along_axis(t, j[..., None], axis=2)[..., 0]
-            hit = tj < dist
-            length = np.hypot(ex, ey)
-            c = np.abs(ux[..., 0] * ey[j] - uy[..., 0] * ex[j]) / length[j]
-            dist[hit], cos_i[hit], surf[hit] = tj[hit], c[hit], seg[j][hit]
-        circ = cols[cols >= n_seg] - n_seg
-        if circ.size:
-            cx = (self.circle_center_m[circ, 0][None, :] - o[:, 0:1])[:, None, :]   # (g, 1, c)
-            cy = (self.circle_center_m[circ, 1][None, :] - o[:, 1:2])[:, None, :]
-            rad = self.circle_radius_m[circ]
-            bproj = cx * ux + cy * uy
-            disc = bproj * bproj - (cx * cx + cy * cy - rad * rad)
-            root = np.sqrt(np.clip(disc, 0.0, None))
-            t = np.where((disc > 0.0) & (bproj - root > _EPS_M), bproj - root, np.inf)
-            j = np.argmin(t, axis=2)
-            tj = np.take_along_axis(t, j[..., None], axis=2)[..., 0]
-            hit = tj < dist
-            c = np.take_along_axis(root, j[..., None], axis=2)[..., 0] / rad[j]
-            dist[hit], cos_i[hit], surf[hit] = tj[hit], c[hit], (circ[j] + n_seg)[hit]
+
+# -- ray casting on arrays -----------------------------------------------------------------
+# A fan sees a few surfaces, and which ones differs from fan to fan. The fans are sorted by
+# how many they see (most first) and their surfaces listed in a ragged table: slot q of that
+# table holds the q-th visible surface of every fan that sees more than q, a prefix of the
+# sorted fans. One slot is one vectorised step over (fans in the slot, rays): no ray is
+# tested against a surface outside its fan's view, and no (fan, ray, surface) array is
+# built. The running nearest hit is kept with a strict "<" in ascending surface order,
+# segments then circles, so that a tie goes to the lowest surface index.
+
+def _ragged(visible: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ragged table of ``visible (m, n)``.
+
+    Returns ``fans (f,)``: the fans that see something, most surfaces first; ``counts (f,)``:
+    how many each sees (non-increasing); ``table (f, counts[0])``: their surface indices in
+    ascending order, padded with -1.
+    """
+    row, col = np.nonzero(visible)
+    counts = np.bincount(row, minlength=visible.shape[0])
+    fans = np.argsort(-counts, kind="stable")[:np.count_nonzero(counts)]
+    table = np.full((visible.shape[0], counts.max(initial=0)), -1)
+    table[row, np.arange(row.size) - (np.cumsum(counts) - counts)[row]] = col
+    return fans, counts[fans], table[fans]
+
+
+def _nearest_segments(o, ux, uy, visible, start_m, edge_m, dist, surf, cos_num) -> None:
+    """Lower ``dist (m, r)`` to each ray's nearest segment hit, and set its index in
+    ``surf (m, r)`` and u x e in ``cos_num (m, r)`` (|u x e| / |e| is the cosine of incidence).
+
+    o : (m, 2) fan origins; ux, uy : (m, r) ray directions; visible : (m, s) bool;
+    start_m, edge_m : (s, 2) each segment's start and its vector to the end. A ray at
+    ``o + t u`` meets ``start + f edge`` where t = (a x e) / (u x e), f = (a x u) / (u x e)
+    with ``a = start - o``; it counts for t > eps and 0 <= f <= 1.
+    """
+    fans, counts, table = _ragged(visible)
+    if not fans.size:
+        return
+    of, uxf, uyf = o[fans], ux[fans], uy[fans]                      # (f, 2), (f, r)
+    best, which, num = dist[fans], surf[fans], cos_num[fans]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for q in range(counts[0]):
+            n = np.count_nonzero(counts > q)                        # the slot's fans: a prefix
+            k = table[:n, q]
+            ex, ey = edge_m[k, 0][:, None], edge_m[k, 1][:, None]    # (n, 1)
+            ax = start_m[k, 0][:, None] - of[:n, 0:1]
+            ay = start_m[k, 1][:, None] - of[:n, 1:2]
+            cx, cy = uxf[:n], uyf[:n]                               # (n, r)
+            denom = cx * ey - cy * ex
+            t = (ax * ey - ay * ex) / denom
+            f = (ax * cy - ay * cx) / denom
+            closer = (t > _EPS_M) & (f >= 0.0) & (f <= 1.0) & (t < best[:n])
+            np.copyto(best[:n], t, where=closer)
+            np.copyto(which[:n], k[:, None], where=closer)
+            np.copyto(num[:n], denom, where=closer)
+    dist[fans], surf[fans], cos_num[fans] = best, which, num
+
+
+def _nearest_circles(o, ux, uy, visible, centre_m, radius_m, first, dist, surf, cos_num) -> None:
+    """As :func:`_nearest_segments` for circles ``centre_m (c, 2)``, ``radius_m (c,)``, circle
+    j being surface ``first + j``. A ray meets a circle first at t = b - sqrt(disc), where
+    disc = b**2 - |d|**2 + radius**2, b = d . u and ``d = centre - o``, if disc > 0 and
+    t > eps; ``cos_num`` takes sqrt(disc) (sqrt(disc) / radius is the cosine of incidence).
+    """
+    fans, counts, table = _ragged(visible)
+    if not fans.size:
+        return
+    of, uxf, uyf = o[fans], ux[fans], uy[fans]
+    best, which, num = dist[fans], surf[fans], cos_num[fans]
+    for q in range(counts[0]):
+        n = np.count_nonzero(counts > q)
+        k = table[:n, q]
+        dx = centre_m[k, 0][:, None] - of[:n, 0:1]                  # (n, 1)
+        dy = centre_m[k, 1][:, None] - of[:n, 1:2]
+        rad = radius_m[k][:, None]
+        proj = dx * uxf[:n] + dy * uyf[:n]                          # (n, r)
+        disc = proj * proj - (dx * dx + dy * dy - rad * rad)
+        root = np.sqrt(np.clip(disc, 0.0, None))
+        t = proj - root
+        closer = (disc > 0.0) & (t > _EPS_M) & (t < best[:n])
+        np.copyto(best[:n], t, where=closer)
+        np.copyto(which[:n], k[:, None] + first, where=closer)
+        np.copyto(num[:n], root, where=closer)
+    dist[fans], surf[fans], cos_num[fans] = best, which, num
 
 
 # -- the papers' four target primitives ----------------------------------------------------
