@@ -22,10 +22,8 @@ apex, cylinder: nearest surface).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -385,13 +383,16 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
     import tempfile
     from pathlib import Path
 
-    with tempfile.TemporaryDirectory() as tmp:
+    from threadpoolctl import threadpool_limits
+
+    # while workers detect, linear algebra here runs on one thread: the cores are taken, and
+    # more threads than cores slow the mapper's small products several times over
+    with tempfile.TemporaryDirectory() as tmp, threadpool_limits(1, user_api="blas"):
         # the detector goes by file: through the pipe it would hold this process up while each
         # worker imports numpy and scipy
         path = Path(tmp) / "detector.pickle"
         path.write_bytes(pickle.dumps(detector, protocol=pickle.HIGHEST_PROTOCOL))
-        with _one_thread_each():
-            pool = multiprocessing.get_context("spawn").Pool(workers, _start_worker, (str(path), angles_rad, circular))
+        pool = multiprocessing.get_context("spawn").Pool(workers, _start_worker, (str(path), angles_rad, circular))
         ready = pool.apply_async(_worker_ready)
         up = False
         pending = collections.deque()
@@ -416,31 +417,16 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
 
 
 _WORKER: tuple | None = None
-_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-@contextlib.contextmanager
-def _one_thread_each():
-    """Workers started in here run their linear algebra on one thread each (they read the
-    environment when numpy loads): the workers are the parallelism, and more threads than
-    cores only slow the small products of the fits."""
-    saved = {k: os.environ.get(k) for k in _THREADS}
-    os.environ.update({k: "1" for k in _THREADS})
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
 
 
 def _start_worker(path: str, angles_rad: np.ndarray, circular: bool) -> None:
     import pickle
     from pathlib import Path
 
+    from threadpoolctl import threadpool_limits
+
     global _WORKER
+    threadpool_limits(1, user_api="blas")           # the workers are the parallelism
     _WORKER = (pickle.loads(Path(path).read_bytes()), angles_rad, circular)
 
 
