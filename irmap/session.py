@@ -554,7 +554,9 @@ def session_metrics(cfg: SessionConfig, detector: Detector, steps: list[Step]) -
 
 def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | None = None, progress=None,
         on_step=None) -> tuple[list[Step], Detector]:
-    """Drive the planned session on ``rig``, logging every scan as it completes."""
+    """Drive the planned session on ``rig``, logging every scan as it completes. Returns the
+    steps, all but the last slim (:meth:`Step.slim`; ``on_step`` sees each whole), and the
+    detector."""
     from .sessionlog import LogWriter
 
     detector = detector or build_detector(cfg, progress)
