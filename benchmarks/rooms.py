@@ -51,7 +51,7 @@ def main():
         return
     print(f"mode {args.mode}, seeds {seeds[0]}-{seeds[-1]}: means (worst)")
     print(f"{'room':<15}{'recall':>14}{'precision':>10}{'types':>7}{'points cm':>16}{'wall rho cm':>16}"
-          f"{'phi deg':>8}{'final pose cm':>16}{'NEES':>7}")
+          f"{'phi deg':>8}{'final pose cm':>16}{'NEES':>7}{'lm NEES':>9}")
     for name, runs in rows.items():
         def mean(k):
             v = [r[k] for r in runs if r.get(k) is not None]
@@ -65,6 +65,12 @@ def main():
               f"{mean('final_pose_error_cm'):>8.2f} ({max(r['final_pose_error_cm'] for r in runs):>5.2f})"
               f"{mean('pose_nees_mean'):>7.2f}{mean('landmark_nees_mean'):>9.2f}")
     print("points and walls: fused / single scans")
+    from scipy.stats import chi2
+
+    n = len(seeds)
+    lo, hi = chi2.ppf([0.025, 0.975], 2 * n) / n
+    print(f"95 % band of a 2-dof NEES averaged over {n} Monte Carlo runs: [{lo:.2f}, {hi:.2f}]; "
+          f"3-dof (pose): [{chi2.ppf(0.025, 3 * n) / n:.2f}, {chi2.ppf(0.975, 3 * n) / n:.2f}]")
 
 
 if __name__ == "__main__":

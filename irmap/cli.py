@@ -56,7 +56,9 @@ def _workers(text: str) -> int:
 
 
 def _default_workers() -> int:
-    return max(1, min(4, os.cpu_count() or 1))
+    """The cores this process may run on (its affinity, not the machine's count), at most 4."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(4, cores))
 
 
 def _seed_range(text: str) -> list[int]:

@@ -364,8 +364,8 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
     order and as they come (a stream: nothing is read before it is needed).
 
     With ``workers > 1`` the scans are detected in that many worker processes, each with a
-    copy of the detector, at most ``ahead`` scans per worker beyond the one the caller is
-    at. Workers take a second or two to start; until they are up, this process detects, so a
+    copy of the detector, in batches of a few scans (one round trip each), at most about
+    ``ahead`` scans per worker beyond the one the caller is at. Workers take a second or two to start; until they are up, this process detects, so a
     short stream is over before they are needed. A scan's detections do not depend on the
     scans before it, so they are the same either way. ``counts``, when given, is filled with
     how many scans were detected ``"here"`` and by the ``"workers"``.
@@ -381,59 +381,98 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
     import multiprocessing
     import pickle
     import tempfile
+    import time
+    import warnings
     from pathlib import Path
 
-    from threadpoolctl import threadpool_limits
-
-    # while workers detect, linear algebra here runs on one thread: the cores are taken, and
-    # more threads than cores slow the mapper's small products several times over
-    with tempfile.TemporaryDirectory() as tmp, threadpool_limits(1, user_api="blas"):
+    with tempfile.TemporaryDirectory() as tmp:
         # the detector goes by file: through the pipe it would hold this process up while each
         # worker imports numpy and scipy
         path = Path(tmp) / "detector.pickle"
         path.write_bytes(pickle.dumps(detector, protocol=pickle.HIGHEST_PROTOCOL))
         pool = multiprocessing.get_context("spawn").Pool(workers, _start_worker, (str(path), angles_rad, circular))
-        ready = pool.apply_async(_worker_ready)
+        ready, since = pool.apply_async(_worker_ready), time.perf_counter()
         up = False
-        pending = collections.deque()
+        pending = collections.deque()            # (items, job) for batches of scans
+        batch_items, batch = [], []
+
+        def submit():
+            pending.append((list(batch_items), pool.apply_async(_detect_in_worker, (list(batch),))))
+            batch_items.clear()
+            batch.clear()
+
+        def results(items, job):
+            for item, found in zip(items, job.get()):
+                if isinstance(found, BaseException):
+                    raise found                  # at the scan that raised, as detecting here would
+                yield item, found
+
         try:
             for item, scan in scans:
-                up = up or (ready.ready() and ready.get())
+                if ready is not None:
+                    why = None
+                    if ready.ready():
+                        why, ready = ready.get(), None
+                        up = why is None
+                    elif time.perf_counter() - since > _START_S:
+                        why, ready = f"not up in {_START_S:.0f} s", None
+                    if why is not None:
+                        pool.terminate()
+                        warnings.warn(f"the worker processes did not start ({why}); detecting in this process",
+                                      RuntimeWarning, stacklevel=2)
                 if not up:
                     counts["here"] += 1
                     yield item, detector.detect(angles_rad, scan, circular)
                     continue
                 counts["workers"] += 1
-                pending.append((item, pool.apply_async(_detect_in_worker, (np.asarray(scan, dtype=float),))))
-                if len(pending) > ahead * workers:
-                    item, job = pending.popleft()
-                    yield item, job.get()
+                batch_items.append(item)
+                batch.append(np.asarray(scan, dtype=float))
+                if len(batch) == _BATCH:
+                    submit()
+                if len(pending) * _BATCH > ahead * workers:
+                    yield from results(*pending.popleft())
+            if batch:
+                submit()
             while pending:
-                item, job = pending.popleft()
-                yield item, job.get()
+                yield from results(*pending.popleft())
         finally:
             pool.terminate()                 # every result wanted is in; idle or starting workers go
             pool.join()
 
 
-_WORKER: tuple | None = None
+_WORKER: tuple | str | None = None
+_BATCH = 4                       # scans a worker detects per task: fewer round trips
+_START_S = 30.0                  # workers not up by then (a script without a __main__ guard): none
 
 
 def _start_worker(path: str, angles_rad: np.ndarray, circular: bool) -> None:
-    import pickle
-    from pathlib import Path
-
-    from threadpoolctl import threadpool_limits
-
+    """Load the detector. A failure is kept, not raised (the pool would start a worker whose
+    initialiser raised again and again), and :func:`_worker_ready` reports it."""
     global _WORKER
-    threadpool_limits(1, user_api="blas")           # the workers are the parallelism
-    _WORKER = (pickle.loads(Path(path).read_bytes()), angles_rad, circular)
+    try:
+        import pickle
+        from pathlib import Path
+
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1, user_api="blas")           # the workers are the parallelism
+        _WORKER = (pickle.loads(Path(path).read_bytes()), angles_rad, circular)
+    except Exception as exc:                             # reported to the caller
+        _WORKER = f"{type(exc).__name__}: {exc}"
 
 
-def _worker_ready() -> bool:
-    return _WORKER is not None
+def _worker_ready() -> str | None:
+    """None once the detector is loaded, else why it is not."""
+    return None if isinstance(_WORKER, tuple) else (_WORKER or "not started")
 
 
-def _detect_in_worker(scan: np.ndarray) -> list[RoomDetection]:
+def _detect_in_worker(scans: list[np.ndarray]) -> list:
+    """Each scan's detections, or the exception it raised (the scans before it still count)."""
     detector, angles_rad, circular = _WORKER
-    return detector.detect(angles_rad, scan, circular)
+    out = []
+    for scan in scans:
+        try:
+            out.append(detector.detect(angles_rad, scan, circular))
+        except Exception as exc:                         # re-raised in order by the caller
+            out.append(exc)
+    return out

@@ -460,6 +460,16 @@ class Session:
         return step
 
 
+def one_blas_thread():
+    """A session's linear algebra runs on one thread: its matrices are small, so threads cost
+    more than they give, and the last digits of a BLAS sum depend on how many threads share
+    it, while a session must give the same map live, replayed, and with any number of
+    detection workers (each of which runs on one thread as well)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(1, user_api="blas")
+
+
 def _position(pose, d: RoomDetection, offset_m) -> np.ndarray:
     """A detection's reference point in the world frame (wall: the foot of its normal;
     cylinder: its centre)."""
@@ -567,30 +577,31 @@ def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | Non
     writer = LogWriter(log_path) if log_path is not None else None
     t0 = time.perf_counter()
     odo_pose = cfg.start_pose.copy()         # dead reckoning: lets a replay bridge a lost scan
-    try:
-        if writer:
-            writer.write(header_record(cfg, rig.info, cfg.seed), sync=True)
-        for k in range(len(moves) + 1):
-            odo = np.zeros(3) if k == 0 else rig.drive(moves[k - 1])
-            odo_pose = compose(odo_pose, odo)
-            reading = rig.scan(sp.start_mdeg, sp.step_mdeg, sp.count)
-            truth = getattr(rig, "true_pose", None)
-            step = session.step(odo, reading, truth, time.perf_counter() - t0)
-            if steps:
-                steps[-1] = steps[-1].slim()
-            steps.append(step)
+    with one_blas_thread():
+        try:
             if writer:
-                writer.write(_scan_record(step, sp, odo_pose), sync=True)
-                writer.write(_detections_record(step))
-            if on_step:
-                on_step(step)
-            if progress:
-                progress(k + 1, len(moves) + 1, "session")
-        if writer:
-            writer.write({"record": "end", "steps": len(steps)}, sync=True)
-    finally:
-        if writer:
-            writer.close()
+                writer.write(header_record(cfg, rig.info, cfg.seed), sync=True)
+            for k in range(len(moves) + 1):
+                odo = np.zeros(3) if k == 0 else rig.drive(moves[k - 1])
+                odo_pose = compose(odo_pose, odo)
+                reading = rig.scan(sp.start_mdeg, sp.step_mdeg, sp.count)
+                truth = getattr(rig, "true_pose", None)
+                step = session.step(odo, reading, truth, time.perf_counter() - t0)
+                if steps:
+                    steps[-1] = steps[-1].slim()
+                steps.append(step)
+                if writer:
+                    writer.write(_scan_record(step, sp, odo_pose), sync=True)
+                    writer.write(_detections_record(step))
+                if on_step:
+                    on_step(step)
+                if progress:
+                    progress(k + 1, len(moves) + 1, "session")
+            if writer:
+                writer.write({"record": "end", "steps": len(steps)}, sync=True)
+        finally:
+            if writer:
+                writer.close()
     return steps, detector
 
 
@@ -623,10 +634,26 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
     detector = detector or build_detector(cfg, progress)
     session = Session(cfg, detector)
     steps = []
-    last, last_pose = None, None
     scans = ((item, item[1].intensity_v) for item in _scan_items(reader, cfg, log_path))
-    for (index, reading, odo, true_pose, time_s, here), found in detect_stream(
-            detector, session.angles, cfg.scan.circular, scans, workers, counts=counts):
+    with one_blas_thread():
+        for step in _replayed(cfg, session, detect_stream(detector, session.angles, cfg.scan.circular, scans,
+                                                          workers, counts=counts)):
+            if steps:
+                steps[-1] = steps[-1].slim()
+            steps.append(step)
+            if on_step:
+                on_step(step)
+            if progress:
+                progress(len(steps), None, "replay")
+    if progress and steps:
+        progress(len(steps), len(steps), "replay")
+    return cfg, steps, detector, reader.skipped
+
+
+def _replayed(cfg: SessionConfig, session: Session, detected):
+    """The session's steps from the logged scans and their detections, lost scans bridged."""
+    last, last_pose = None, None
+    for (index, reading, odo, true_pose, time_s, here), found in detected:
         moved = None
         gap = index != (0 if last is None else last + 1)
         if gap and here is not None:
@@ -634,17 +661,7 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
             odo = _between(cfg.start_pose if last_pose is None else last_pose, here)
             moved = True
         last, last_pose = index, here
-        step = session.step(odo, reading, true_pose, time_s, moved, found)
-        if steps:
-            steps[-1] = steps[-1].slim()
-        steps.append(step)
-        if on_step:
-            on_step(step)
-        if progress:
-            progress(len(steps), None, "replay")
-    if progress and steps:
-        progress(len(steps), len(steps), "replay")
-    return cfg, steps, detector, reader.skipped
+        yield session.step(odo, reading, true_pose, time_s, moved, found)
 
 
 def _scan_items(reader, cfg: SessionConfig, log_path):

@@ -90,8 +90,9 @@ def session_blueprint() -> rrb.Blueprint:
     Both spatial views have origin ``/`` so that the y-flip logged on ``world`` and ``scan``
     applies (a view rooted at ``world`` would be in that entity's own, unflipped space)."""
     # the paths are logged a segment a step; the world view shows every segment up to the cursor
-    trail = rrb.VisibleTimeRanges(rrb.VisibleTimeRange(TIMELINES[0], start=rrb.TimeRangeBoundary.infinite(),
-                                                       end=rrb.TimeRangeBoundary.cursor_relative()))
+    trail = rrb.VisibleTimeRanges([rrb.VisibleTimeRange(t, start=rrb.TimeRangeBoundary.infinite(),
+                                                        end=rrb.TimeRangeBoundary.cursor_relative())
+                                   for t in TIMELINES])
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial2DView(name="World", origin="/", contents="world/**",

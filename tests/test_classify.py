@@ -117,3 +117,41 @@ def test_classify_cli_json_has_exactly_the_keys(tmp_path, protocol_sets, capsys)
     assert rep["n"] == 4 and set(rep["confusion"]) >= {"labels", "matrix"}
     code = main(["classify", str(tmp_path / "missing.npz"), "--refs", str(tmp_path / "refs.npz"), "--method", "best"])
     assert code == 2 and "missing" in capsys.readouterr().err
+
+
+def test_the_template_fit_equals_the_squared_error_summed_directly():
+    """best's fit expands sum w (o - a - t d)^2 into matrix products over sliding windows of
+    the padded scan; summed directly, shift by shift and pair by pair, it is the same cost,
+    blend and argmin, with masks that cut the window and a blend past the last reference."""
+    from irmap.classify.best import _Shifts, _fit, _products
+
+    rng = np.random.default_rng(5)
+    s, p, k, g = 2, 61, 7, 9
+    refs = rng.uniform(0.0, 3.0, (k, s, p))
+    scan = rng.uniform(0.0, 3.0, (s, p))
+    mask = rng.uniform(size=(s, p)) > 0.3
+    shifts = _Shifts(scan, mask, reach=40)
+    for first_shift, pairs in ((-4, np.arange(0, 4)), (3, np.arange(2, 6)), (-30, np.arange(3, 6))):
+        o, w, oo, count = shifts.window(first_shift, g)
+        cost, j, t, gi = _fit(o, w, oo, count, refs, pairs, _products(refs))
+        want = np.empty((g, len(pairs)))
+        blends = np.empty_like(want)
+        for a in range(g):
+            u = first_shift + a                                   # the scan read at index i + u
+            src = np.arange(p) + u
+            inside = (src >= 0) & (src < p)
+            obs = np.zeros((s, p))
+            wt = np.zeros((s, p))
+            obs[:, inside] = scan[:, src[inside]]
+            wt[:, inside] = mask[:, src[inside]]
+            for b, jj in enumerate(pairs):
+                d = refs[jj + 1] - refs[jj]
+                e = obs - refs[jj]
+                den = float(np.sum(wt * d * d))
+                top = 2.0 if jj == k - 2 else 1.0
+                tt = float(np.clip(np.sum(wt * e * d) / den, 0.0, top)) if den > 0 else 0.0
+                want[a, b] = np.sum(wt * (e - tt * d) ** 2) * (s * p) / max(wt.sum(), 1.0)
+                blends[a, b] = tt
+        np.testing.assert_allclose(cost, want, rtol=1e-9, atol=1e-9)
+        ga, jb = np.unravel_index(int(np.argmin(want)), want.shape)
+        assert (gi, j) == (ga, jb) and t == pytest.approx(blends[ga, jb], abs=1e-9)

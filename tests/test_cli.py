@@ -52,3 +52,31 @@ def test_bad_arguments_exit_2(argv, capsys):
         main(argv)
     assert exc.value.code == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_progress_counts_a_stream_of_unknown_length_and_writes_one_line_off_a_terminal(monkeypatch):
+    import io
+
+    from irmap import progress
+    from irmap.progress import Progress
+
+    clock = iter([10.0, 10.0, 10.05, 10.3] + [11.0] * 20)       # seconds, as perf_counter reads them
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: next(clock))
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    log = io.StringIO()
+    p = Progress(log)
+    for k in range(1, 6):
+        p(k, None, "replay")
+    p(5, 5, "replay")
+    assert log.getvalue().count("\n") == 1 and "5/5" in log.getvalue()
+    clock = iter([10.0, 10.05, 10.3])
+    tty = Terminal()
+    p = Progress(tty)
+    p(1, None, "replay")                     # drawn: the first call of a label
+    p(2, None, "replay")                     # not drawn: 0.05 s after the last
+    p(3, None, "replay")                     # drawn, with its rate: 3 in 0.3 s
+    out = tty.getvalue()
+    assert out.startswith("\rreplay") and "1 (" in out and "2 (" not in out and "3 (10/s)" in out

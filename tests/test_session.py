@@ -195,6 +195,31 @@ def test_replay_with_worker_processes_gives_the_same_map(live, detector):
     same_maps(serial[-1].landmarks, pooled[-1].landmarks)
 
 
+def test_a_scan_that_fails_in_a_worker_fails_where_it_would_here(cfg, live, detector):
+    """A scan that raises in a worker raises the same error at the same scan, after every
+    scan before it, as detecting in this process does; the workers end with the stream."""
+    from irmap.detector import detect_stream
+
+    steps, _ = live
+    scans = [(i, s.scan.intensity_v) for i, s in enumerate(steps * 4)]
+    bad = len(scans) - 6
+    scans[bad] = (bad, np.full_like(scans[bad][1], np.nan))
+
+    def consume(workers):
+        got, counts = [], {}
+        with pytest.raises(ValueError) as exc:
+            for item, found in detect_stream(detector, cfg.scan.angles_rad(), True, scans, workers, counts=counts):
+                got.append((item, [(d.type, d.range_m) for d in found]))
+                time.sleep(0.1 if workers > 1 else 0.0)      # let the workers start
+        return got, str(exc.value), counts
+
+    here, message, _ = consume(1)
+    there, message2, counts = consume(2)
+    assert counts["workers"] > 0
+    assert [i for i, _ in there] == [i for i, _ in here] == list(range(bad))
+    assert message2 == message and "NaN" in message
+
+
 def test_replay_in_known_mode_puts_the_robot_at_the_true_poses(known):
     kcfg, steps, _, skipped = known
     assert kcfg.mode == "known" and skipped == []
