@@ -526,6 +526,13 @@ def main(argv: list[str] | None = None) -> int:
     from .dataset import DatasetError
     from .sessionlog import LogError
 
+    import signal
+    import threading
+
+    # a SIGTERM unwinds like Ctrl-C: logs are closed, workers ended, temporary files removed
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminated)
     try:
         return {"simulate": _cmd_simulate, "ranges": _cmd_ranges, "figures": _cmd_figures,
                 "classify": _cmd_classify, "evaluate": _cmd_evaluate, "run": _cmd_run, "replay": _cmd_replay,
@@ -544,6 +551,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("irmap: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _terminated(signum, frame):
+    raise SystemExit(128 + signum)
 
 
 if __name__ == "__main__":

@@ -421,9 +421,11 @@ def test_the_session_over_the_emulated_serial_rig_maps_what_the_simulated_run_ma
     assert all(np.array_equal(x.mean, y.mean) and np.array_equal(x.covariance, y.covariance) for x, y in zip(la, lb))
 
 
-def test_a_kill_9_mid_session_leaves_every_completed_scan_readable(detector, tmp_path):
-    """SIGKILL irmap run once its log holds a few scans: every scan record that was written
-    whole reads back, and the log replays; at most the record being written is lost."""
+@pytest.mark.parametrize("sig", ["SIGKILL", "SIGTERM"])
+def test_a_kill_mid_session_leaves_every_completed_scan_readable(detector, tmp_path, sig):
+    """SIGKILL or SIGTERM irmap run once its log holds a few scans: every scan record that was
+    written whole reads back, and the log replays; at most the record being written is lost
+    (none on SIGTERM, which unwinds like Ctrl-C and closes the log: exit status 128 + 15)."""
     import os
     import signal
     import subprocess
@@ -444,16 +446,18 @@ def test_a_kill_9_mid_session_leaves_every_completed_scan_readable(detector, tmp
                 break
             time.sleep(0.05)
         assert proc.poll() is None, proc.stderr.read().decode()
-        os.kill(proc.pid, signal.SIGKILL)
+        os.kill(proc.pid, getattr(signal, sig))
     finally:
         proc.wait()
+    if sig == "SIGTERM":
+        assert proc.returncode == 128 + signal.SIGTERM
     raw = log.read_bytes()
     written = raw.count(b'"record":"scan"')
     reader = LogReader(log)
     scans = [r for r in reader.records() if r["record"] == "scan"]
     assert len(scans) >= 4 and len(scans) >= written - 1
     assert [r["index"] for r in scans] == list(range(len(scans)))
-    assert len(reader.skipped) <= 1
+    assert len(reader.skipped) <= (1 if sig == "SIGKILL" else 0)
     _, steps, _, _ = replay(log, detector=detector)
     assert len(steps) == len(scans)
 
