@@ -216,6 +216,10 @@ class Detector:
 
     def _fit(self, angles_rad, scan_v, ret: Return, circular) -> RoomDetection | None:
         sub, mask, centre = self._window(angles_rad, scan_v, ret, circular)
+        if float(sub.max()) < self.min_peak_v:
+            # too faint to localise, whatever fits it (a quarter of a room's returns): no fit
+            return RoomDetection(UNDECIDED, math.nan, wrap(centre), np.full(4, 0.25), np.diag([np.inf, np.inf]),
+                                 None, 0.0, 0.0, float(sub.max()))
         summaries = {}
         found = self._best(sub, mask, _SINGLE_TYPES, turned=False, summaries=summaries)
         peak = float(sub.max())
