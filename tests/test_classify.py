@@ -131,7 +131,7 @@ def test_the_template_fit_equals_the_squared_error_summed_directly():
     scan = rng.uniform(0.0, 3.0, (s, p))
     mask = rng.uniform(size=(s, p)) > 0.3
     shifts = _Shifts(scan, mask, reach=40)
-    for first_shift, pairs in ((-4, np.arange(0, 4)), (3, np.arange(2, 6)), (-30, np.arange(3, 6))):
+    for first_shift, pairs in ((-4, np.arange(0, 4)), (3, np.arange(2, 6)), (-20, np.arange(3, 6))):
         o, w, oo, count = shifts.window(first_shift, g)
         cost, j, t, gi = _fit(o, w, oo, count, refs, pairs, _products(refs))
         want = np.empty((g, len(pairs)))
@@ -155,3 +155,9 @@ def test_the_template_fit_equals_the_squared_error_summed_directly():
         np.testing.assert_allclose(cost, want, rtol=1e-9, atol=1e-9)
         ga, jb = np.unravel_index(int(np.argmin(want)), want.shape)
         assert (gi, j) == (ga, jb) and t == pytest.approx(blends[ga, jb], abs=1e-9)
+    # a shift that keeps less than half the mask in the window is not tried: an empty
+    # overlap would otherwise cost nothing and win
+    cost, *_ = _fit(*shifts.window(-45, g), refs, np.arange(0, 3), _products(refs))
+    assert np.all(np.isinf(cost))
+    cost, *_ = _fit(*_Shifts(scan, np.zeros_like(mask), reach=5).window(0, g), refs, np.arange(0, 3))
+    assert np.all(np.isinf(cost))

@@ -28,6 +28,7 @@ from .base import Estimate, scan_centre
 __all__ = ["TemplateFit", "Prepared"]
 
 _RECENTRES = 6
+_MIN_OVERLAP = 0.5       # of the mask that a shift must keep inside the window to be tried
 
 
 class TemplateFit:
@@ -156,17 +157,21 @@ class _Shifts:
         zero = np.zeros((1,))
         self.oo = np.concatenate([zero, np.cumsum((o * o).sum(axis=0))])       # running sums
         self.count = np.concatenate([zero, np.cumsum(w.sum(axis=0))])
+        self.total = float(w.sum())
 
     def window(self, first: int, g: int):
         """For shifts first, first + 1, ... (g of them): the masked scan and the mask, both
-        (g, s p), the sum of the masked scan's squares and the mask's count, both (g,)."""
+        (g, s p), the sum of the masked scan's squares and the mask's count, both (g,). A
+        shift that keeps less than half of the mask inside the window counts 0: it is not
+        tried (an empty overlap would fit perfectly)."""
         lo = min(max(self.pad + first, 0), self.o.shape[1] - g)
         rows = slice(lo, lo + g)
         o = np.ascontiguousarray(self.o[:, rows].transpose(1, 0, 2)).reshape(g, -1)
         w = np.ascontiguousarray(self.w[:, rows].transpose(1, 0, 2)).reshape(g, -1)
         ends = np.arange(lo, lo + g)
-        return (o, w, self.oo[ends + self.p] - self.oo[ends],
-                self.count[ends + self.p] - self.count[ends])
+        count = self.count[ends + self.p] - self.count[ends]
+        count[count < _MIN_OVERLAP * self.total] = 0.0
+        return o, w, self.oo[ends + self.p] - self.oo[ends], count
 
 
 def _products(refs):
@@ -183,8 +188,9 @@ def _fit(o, w, oo, count, refs, pairs, products=None):
     """Best blend of each reference pair at each shift.
 
     o, w (g, s p): the masked observation and the mask at each shift, oo, count (g,): the
-    sums of o^2 and w; refs (k, s, p), pairs (m,). Returns the cost (g, m) (squared error
-    scaled to the full window), and the best pair j, its blend t, its shift g.
+    sums of o^2 and w (a count of 0: a shift not tried, cost inf); refs (k, s, p), pairs (m,).
+    Returns the cost (g, m) (squared error scaled to the full window), and the best pair j,
+    its blend t, its shift g.
 
     The squared error sum w (o - a - t d)^2 expands into correlations of the observation and
     the mask with the references, so that it takes two matrix products over (s p).
@@ -202,7 +208,7 @@ def _fit(o, w, oo, count, refs, pairs, products=None):
         # past the farthest reference the blend may go one step beyond it
         t[:, -1] = np.clip(num[:, -1] / np.maximum(den[:, -1], 1e-300), 0.0, 2.0)
     sse = np.maximum(ee - t * (2.0 * num - t * den), 0.0)
-    cost = sse * (q / np.maximum(count, 1.0))[:, None]
+    cost = np.where(count[:, None] > 0, sse * (q / np.maximum(count, 1.0))[:, None], np.inf)
     gi, j = divmod(int(np.argmin(cost)), m)
     return cost, j, float(t[gi, j]), gi
 
