@@ -367,8 +367,8 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
     """``(item, detections)`` for each ``(item, scan (s, p))`` of the iterable ``scans``, in
     order and as they come (a stream: nothing is read before it is needed).
 
-    With ``workers > 1`` the scans are detected in that many worker processes, each with a
-    copy of the detector, in batches of a few scans (one round trip each), at most about
+    With ``workers > 1`` the scans are detected in that many worker processes (forked from a
+    server that imported irmap once), each with a copy of the detector, in batches of a few scans (one round trip each), at most about
     ``ahead`` scans per worker beyond the one the caller is at. Workers take a second or two to start; until they are up, this process detects, so a
     short stream is over before they are needed. A scan's detections do not depend on the
     scans before it, so they are the same either way. ``counts``, when given, is filled with
@@ -394,7 +394,14 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
         # worker imports numpy and scipy
         path = Path(tmp) / "detector.pickle"
         path.write_bytes(pickle.dumps(detector, protocol=pickle.HIGHEST_PROTOCOL))
-        pool = multiprocessing.get_context("spawn").Pool(workers, _start_worker, (str(path), angles_rad, circular))
+        # forkserver: numpy, scipy and irmap are imported once, by the server, and each worker
+        # is forked from it; spawn (a fresh interpreter a worker) where there is no forkserver
+        if "forkserver" in multiprocessing.get_all_start_methods():
+            ctx = multiprocessing.get_context("forkserver")
+            ctx.set_forkserver_preload(["irmap.detector"])
+        else:
+            ctx = multiprocessing.get_context("spawn")
+        pool = ctx.Pool(workers, _start_worker, (str(path), angles_rad, circular))
         ready, since = pool.apply_async(_worker_ready), time.perf_counter()
         up = False
         pending = collections.deque()            # (items, job) for batches of scans
