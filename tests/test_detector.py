@@ -218,3 +218,48 @@ def test_variant_names_and_types(cfg, det):
     assert list(det.libraries) == list(cfg.variants)
     turned = [v for v in cfg.variants if v.edge_orientation_rad]
     assert len(turned) == 8 and all(v.types == ("edge",) and v.material == "white_paint" for v in turned)
+
+
+class _Unloadable:
+    """A detector that finds nothing here and cannot be loaded in a worker (its pickle
+    divides by zero when it is read)."""
+
+    def detect(self, angles_rad, scan_v, circular):
+        import time
+
+        time.sleep(0.01)                        # as slow as a real scan, so the workers get going
+        return []
+
+    def __reduce__(self):
+        import operator
+
+        return operator.truediv, (1, 0)
+
+
+def test_workers_that_cannot_start_leave_the_detection_to_this_process():
+    """A worker that fails to load the detector does not take the stream down or restart
+    for ever: detect_stream warns once, with the reason, and detects every scan here, in
+    order; no worker process is left."""
+    import multiprocessing
+    import warnings
+
+    from irmap.detector import detect_stream
+
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+
+        def scans():                        # until five scans after the warning (30 s at most)
+            i, last = 0, 3000
+            while i < last:
+                if seen and last == 3000:
+                    last = i + 5
+                yield i, np.zeros((2, 50))
+                i += 1
+
+        counts = {}
+        got = [item for item, found in detect_stream(_Unloadable(), np.zeros(50), True, scans(), workers=2,
+                                                     counts=counts) if found == []]
+    assert len(seen) == 1 and issubclass(seen[0].category, RuntimeWarning)
+    assert "did not start" in str(seen[0].message) and "ZeroDivisionError" in str(seen[0].message)
+    assert got == list(range(len(got))) and counts == {"here": len(got), "workers": 0} and len(got) < 3000
+    assert multiprocessing.active_children() == []
