@@ -27,14 +27,23 @@ def _positive(text: str) -> float:
     return value
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return value
+def _integer(minimum: int, what: str, at_least: str):
+    """An argparse type: an integer >= ``minimum``; the errors say "expected <what>" for text
+    that is no integer and "expected <at_least>" for one too small."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected {at_least}, got {text!r}")
+        return value
+
+    return parse
+
+
+_seed = _integer(0, "a non-negative integer", "a non-negative integer")
+_workers = _integer(1, "a number of processes", "at least 1 process")
 
 
 def _add_config_options(p: argparse.ArgumentParser) -> None:
@@ -43,16 +52,6 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--targets", metavar="YAML", help="targets and materials (default: configs/targets.yaml)")
     g.add_argument("--protocols", metavar="YAML", help="protocol settings (default: configs/protocols.yaml)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
-
-
-def _workers(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of processes, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1 process, got {text!r}")
-    return value
 
 
 def _default_workers() -> int:

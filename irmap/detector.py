@@ -220,23 +220,23 @@ class Detector:
             # too faint to localise, whatever fits it (a quarter of a room's returns): no fit
             return RoomDetection(UNDECIDED, math.nan, wrap(centre), np.full(4, 0.25), np.diag([np.inf, np.inf]),
                                  None, 0.0, 0.0, float(sub.max()))
-        summaries = {}
-        found = self._best(sub, mask, _SINGLE_TYPES, turned=False, summaries=summaries)
+        summary = summarize(self.window_rad, sub, self.noise_v)       # one for every fit of the window
+        found = self._best(sub, mask, _SINGLE_TYPES, turned=False, summary=summary)
         peak = float(sub.max())
         limit = self.rms_v + self.rms_fraction * peak
         if found is None or found[0] > limit:
             # no unturned reference explains it: an edge seen off its bisector?
-            turned = self._best(sub, mask, ("edge",), turned=True, summaries=summaries)
+            turned = self._best(sub, mask, ("edge",), turned=True, summary=summary)
             if turned is not None and (found is None or turned[0] < found[0]):
                 found = turned[:5] + (np.minimum(turned[5], found[5]) if found is not None else turned[5],)
         if found is not None and found[0] > limit:
             # a wall cut short by its ends (a pillar's face) has cliffs no reference has:
-            # fit a plane to its core alone
+            # fit a plane to its core alone, or to the return less its cliffs
             core = mask & (sub >= 0.8 * sub.max(axis=1, keepdims=True))
-            found = min(found, self._best(sub, core, ("plane",), turned=False, summaries=summaries) or found, key=lambda f: f[0])
-            trimmed = self._without_cliffs(sub, mask)
-            if trimmed is not None:
-                found = min(found, self._best(sub, trimmed, ("plane",), turned=False, summaries=summaries) or found, key=lambda f: f[0])
+            for part in (core, self._without_cliffs(sub, mask)):
+                plane = None if part is None else self._best(sub, part, ("plane",), turned=False, summary=summary)
+                if plane is not None and plane[0] < found[0]:
+                    found = plane
         if found is None:
             return None
         rms, k, range_m, az, variant, per_type = found
@@ -277,10 +277,10 @@ class Detector:
                         out[k, hi - cut + 1:hi + 1] = False
         return out if found else None
 
-    def _best(self, sub, mask, types, turned: bool, summaries: dict):
+    def _best(self, sub, mask, types, turned: bool, summary):
         """The best fit over the unturned variants (or the turned ones): (residual RMS over the
         mask, type index, range, azimuth in the window, variant, per-type costs (4,)), or None.
-        ``summaries``: holds the window's summary once it is made."""
+        ``summary``: the window's (:func:`~irmap.classify.base.summarize`)."""
         best, per_type, prepared = None, np.full(4, np.inf), None
         for variant, lib in self.libraries.items():
             if bool(variant.edge_orientation_rad) != turned:
@@ -288,10 +288,8 @@ class Detector:
             wanted = tuple(t for t in types if t in variant.types)
             if not wanted:
                 continue
-            if "window" not in summaries:
-                summaries["window"] = summarize(self.window_rad, sub, self.noise_v)
             if prepared is None:
-                prepared = self.method.prepare(self.window_rad, sub, self.noise_v, summaries["window"], mask)
+                prepared = self.method.prepare(self.window_rad, sub, self.noise_v, summary, mask)
             costs, ranges, azimuths, _ = self.method.fit(lib, self.window_rad, sub, mask=mask, types=wanted,
                                                          prepared=prepared)
             per_type = np.minimum(per_type, costs)
@@ -368,9 +366,10 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
     order and as they come (a stream: nothing is read before it is needed).
 
     With ``workers > 1`` the scans are detected in that many worker processes (forked from a
-    server that imported irmap once), each with a copy of the detector, in batches of a few scans (one round trip each), at most about
-    ``ahead`` scans per worker beyond the one the caller is at. Workers take a second or two to start; until they are up, this process detects, so a
-    short stream is over before they are needed. A scan's detections do not depend on the
+    server that imported irmap once), each with a copy of the detector, in batches of a few
+    scans (one round trip each), at most about ``ahead`` scans per worker beyond the one the
+    caller is at. Workers take a second or two to start; until they are up, this process
+    detects, so a short stream is over before they are needed. A scan's detections do not depend on the
     scans before it, so they are the same either way. ``counts``, when given, is filled with
     how many scans were detected ``"here"`` and by the ``"workers"``.
     """

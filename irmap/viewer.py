@@ -240,8 +240,7 @@ class SessionView:
         self.flush_every = int(flush_every)
         self.probability = float(probability)
         self._k = k_sigma(self.probability)
-        self._path: list[tuple[float, float]] = []
-        self._true_path: list[tuple[float, float]] = []
+        self._last_point: dict[str, tuple[float, float]] = {}     # entity -> where its path got to
         self._steps = 0
         self._scan_axes_logged = False
         self._log_static()
@@ -299,7 +298,7 @@ class SessionView:
         x, y, th = (float(v) for v in step.pose)
         # the path grows by one segment a step (the blueprint shows them all up to the cursor),
         # so a long session costs the same per step
-        self._log_segment(_E["path"], self._path, (x, y), PATH_COLOR, 0.006)
+        self._log_segment(_E["path"], (x, y), PATH_COLOR, 0.006)
         rec.log(_E["pose"], rr.Arrows2D(origins=[[x, y]], vectors=[[_ARROW_M * np.cos(th), _ARROW_M * np.sin(th)]],
                                         colors=[PATH_COLOR], radii=0.012, labels=["robot"]))
         cov = np.asarray(step.pose_covariance, dtype=float)[:2, :2]
@@ -307,15 +306,15 @@ class SessionView:
                                                        colors=[PATH_COLOR], radii=0.003))
         if step.true_pose is not None:
             tx, ty, tth = (float(v) for v in step.true_pose)
-            self._log_segment(_E["true_path"], self._true_path, (tx, ty), TRUE_PATH_COLOR, 0.004)
+            self._log_segment(_E["true_path"], (tx, ty), TRUE_PATH_COLOR, 0.004)
             rec.log(_E["true_pose"], rr.Arrows2D(origins=[[tx, ty]],
                                                  vectors=[[_ARROW_M * np.cos(tth), _ARROW_M * np.sin(tth)]],
                                                  colors=[TRUE_PATH_COLOR], radii=0.008, labels=["true"]))
 
-    def _log_segment(self, entity: str, last: list, xy, color, radius: float) -> None:
-        """From the previous point (kept in ``last``) to ``xy``; the first step logs the point."""
-        start = last[0] if last else xy
-        last[:] = [xy]
+    def _log_segment(self, entity: str, xy, color, radius: float) -> None:
+        """From the path's previous point to ``xy``; the first step logs the point."""
+        start = self._last_point.get(entity, xy)
+        self._last_point[entity] = xy
         self.rec.log(entity, rr.LineStrips2D([np.array([start, xy], dtype=np.float32)], colors=[color], radii=radius))
 
     def _log_landmarks(self, landmarks: list[LandmarkEstimate]) -> None:
