@@ -129,11 +129,16 @@ def test_the_template_fit_equals_the_squared_error_summed_directly():
     s, p, k, g = 2, 61, 7, 9
     refs = rng.uniform(0.0, 3.0, (k, s, p))
     scan = rng.uniform(0.0, 3.0, (s, p))
-    mask = rng.uniform(size=(s, p)) > 0.3
-    shifts = _Shifts(scan, mask, reach=40)
-    for first_shift, pairs in ((-4, np.arange(0, 4)), (3, np.arange(2, 6)), (-20, np.arange(3, 6))):
-        o, w, oo, count = shifts.window(first_shift, g)
-        cost, j, t, gi = _fit(o, w, oo, count, refs, pairs, _products(refs))
+    scattered = rng.uniform(size=(s, p)) > 0.3
+    runs = np.zeros((s, p), dtype=bool)                 # a return: a run of each sensor's positions
+    runs[0, 10:30], runs[1, 25:52] = True, True
+    one_sensor = runs.copy()
+    one_sensor[1] = False
+    cases = [(mask, first_shift, pairs) for mask in (scattered, runs, one_sensor)
+             for first_shift, pairs in ((-4, np.arange(0, 4)), (3, np.arange(2, 6)), (-20, np.arange(3, 6)))]
+    for mask, first_shift, pairs in cases:
+        shifts = _Shifts(scan, mask, reach=40)
+        cost, j, t, gi = _fit(*shifts.window(first_shift, g), refs, pairs, _products(refs))
         want = np.empty((g, len(pairs)))
         blends = np.empty_like(want)
         for a in range(g):
@@ -157,7 +162,7 @@ def test_the_template_fit_equals_the_squared_error_summed_directly():
         assert (gi, j) == (ga, jb) and t == pytest.approx(blends[ga, jb], abs=1e-9)
     # a shift that keeps less than half the mask in the window is not tried: an empty
     # overlap would otherwise cost nothing and win
-    cost, *_ = _fit(*shifts.window(-45, g), refs, np.arange(0, 3), _products(refs))
+    cost, *_ = _fit(*_Shifts(scan, scattered, reach=40).window(-45, g), refs, np.arange(0, 3), _products(refs))
     assert np.all(np.isinf(cost))
     cost, *_ = _fit(*_Shifts(scan, np.zeros_like(mask), reach=5).window(0, g), refs, np.arange(0, 3))
     assert np.all(np.isinf(cost))

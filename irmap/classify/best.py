@@ -158,20 +158,33 @@ class _Shifts:
         self.oo = np.concatenate([zero, np.cumsum((o * o).sum(axis=0))])       # running sums
         self.count = np.concatenate([zero, np.cumsum(w.sum(axis=0))])
         self.total = float(w.sum())
+        on = [np.nonzero(row)[0] for row in w]
+        self.support = [(int(i[0]), int(i[-1])) if i.size else None for i in on]   # per sensor, padded
 
     def window(self, first: int, g: int):
         """For shifts first, first + 1, ... (g of them): the masked scan and the mask, both
-        (g, s p), the sum of the masked scan's squares and the mask's count, both (g,). A
-        shift that keeps less than half of the mask inside the window counts 0: it is not
-        tried (an empty overlap would fit perfectly)."""
+        (g, c), on the positions of (s p) that any of the shifts reaches inside the mask (the
+        others hold zeros in both and add nothing): ``spans``, a run (start in (s p),
+        length) per sensor, laid end to end; the sum of the masked scan's squares and the
+        mask's count, both (g,). A shift that keeps less than half of the mask inside the
+        window counts 0: it is not tried (an empty overlap would fit perfectly)."""
         lo = min(max(self.pad + first, 0), self.o.shape[1] - g)
         rows = slice(lo, lo + g)
-        o = np.ascontiguousarray(self.o[:, rows].transpose(1, 0, 2)).reshape(g, -1)
-        w = np.ascontiguousarray(self.w[:, rows].transpose(1, 0, 2)).reshape(g, -1)
+        o, w, spans = [], [], []
+        for k, reach in enumerate(self.support):
+            if reach is None:
+                continue
+            c0, c1 = max(reach[0] - (lo + g - 1), 0), min(reach[1] - lo + 1, self.p)
+            if c0 < c1:
+                o.append(self.o[k, rows, c0:c1])
+                w.append(self.w[k, rows, c0:c1])
+                spans.append((k * self.p + c0, c1 - c0))
+        o = np.concatenate(o, axis=1) if o else np.zeros((g, 0))
+        w = np.concatenate(w, axis=1) if w else np.zeros((g, 0))
         ends = np.arange(lo, lo + g)
         count = self.count[ends + self.p] - self.count[ends]
         count[count < _MIN_OVERLAP * self.total] = 0.0
-        return o, w, self.oo[ends + self.p] - self.oo[ends], count
+        return o, w, self.oo[ends + self.p] - self.oo[ends], count, spans
 
 
 def _products(refs):
@@ -184,22 +197,28 @@ def _products(refs):
     return np.stack([a, d], axis=1), np.stack([a * a, a * d, d * d], axis=1)
 
 
-def _fit(o, w, oo, count, refs, pairs, products=None):
+def _fit(o, w, oo, count, spans, refs, pairs, products=None):
     """Best blend of each reference pair at each shift.
 
-    o, w (g, s p): the masked observation and the mask at each shift, oo, count (g,): the
-    sums of o^2 and w (a count of 0: a shift not tried, cost inf); refs (k, s, p), pairs (m,).
-    Returns the cost (g, m) (squared error scaled to the full window), and the best pair j,
-    its blend t, its shift g.
+    o, w (g, c): the masked observation and the mask at each shift on the runs ``spans`` of
+    (s p) (:meth:`_Shifts.window`), oo, count (g,): the sums of o^2 and w (a count of 0: a
+    shift not tried, cost inf); refs (k, s, p), pairs (m,). Returns the cost (g, m) (squared
+    error scaled to the full window), and the best pair j, its blend t, its shift g.
 
     The squared error sum w (o - a - t d)^2 expands into correlations of the observation and
-    the mask with the references, so that it takes two matrix products over (s p).
+    the mask with the references, so that it takes two matrix products a run (the runs are
+    read in place: no copy of the references).
     """
     first, m = int(pairs[0]), len(pairs)                               # pairs run consecutively
     oad, waa = products or _products(refs)
-    g, q = o.shape
-    x = (o @ oad[first:first + m].reshape(2 * m, q).T).reshape(g, m, 2)   # sum o a, sum o d
-    y = (w @ waa[first:first + m].reshape(3 * m, q).T).reshape(g, m, 3)   # sum w a², w a d, w d²
+    g, q = o.shape[0], refs[0].size
+    x, y, at = np.zeros((g, 2 * m)), np.zeros((g, 3 * m)), 0
+    for start, n in spans:
+        run = slice(start, start + n)
+        x += o[:, at:at + n] @ oad[first:first + m, :, run].reshape(2 * m, n).T       # sum o a, sum o d
+        y += w[:, at:at + n] @ waa[first:first + m, :, run].reshape(3 * m, n).T       # sum w a², w a d, w d²
+        at += n
+    x, y = x.reshape(g, m, 2), y.reshape(g, m, 3)
     num = x[..., 1] - y[..., 1]                                        # sum w (o - a) d
     den = y[..., 2]                                                    # sum w d^2
     ee = oo[:, None] - 2.0 * x[..., 0] + y[..., 0]                     # sum w (o - a)^2
