@@ -282,37 +282,13 @@ class Mapper:
             return self.ekf.x[s:s + 2, 0].copy(), self.ekf.P[s:s + 2, s:s + 2].copy()
         return lm.ekf.x[:, 0].copy(), lm.ekf.P.copy()
 
-    def _innovation(self, lm: _Landmark, z: np.ndarray, r: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        pose = self.pose
-        mean, _ = self._mean_cov(lm)
-        hx, hl = self._jac(lm, pose, mean)
-        nu = z - self._h(lm, pose, mean)
-        nu[1] = wrap(nu[1])
-        if self.mode == "slam":
-            s_ = lm.slot
-            idx = np.r_[0:3, s_:s_ + 2]
-            h = np.hstack([hx, hl])
-            s = h @ self.ekf.P[np.ix_(idx, idx)] @ h.T + r
-        else:
-            s = hl @ lm.ekf.P @ hl.T + hx @ self._pose_cov @ hx.T + r
-        return float(nu @ np.linalg.solve(s, nu)), nu, s
-
     def _point_distances(self, lms: list[_Landmark], z: np.ndarray, r: np.ndarray) -> np.ndarray:
         """Squared Mahalanobis distances (k,) of z to point-like landmarks (corners, edges,
         cylinders, points), all at once: the models of :mod:`irmap.measurement`, batched."""
         pose = self.pose
         s, st = mm.sensor_position(pose, self.offset_m)
         radius = np.array([lm.radius_m if lm.type == "cylinder" else 0.0 for lm in lms])
-        if self.mode == "slam":
-            slots = np.array([lm.slot for lm in lms])
-            P = self.ekf.P
-            mean = self.ekf.x[np.stack([slots, slots + 1], axis=1), 0]                  # (k, 2)
-            pll = P[slots[:, None, None] + np.arange(2)[None, :, None], slots[:, None, None] + np.arange(2)[None, None, :]]
-            ppl = P[np.arange(3)[None, :, None], slots[:, None, None] + np.arange(2)[None, None, :]]   # (k, 3, 2)
-            ppp = P[:3, :3]
-        else:
-            mean = np.stack([lm.ekf.x[:, 0] for lm in lms])
-            pll = np.stack([lm.ekf.P for lm in lms])
+        mean = self._means(lms)
         d = mean - s
         q = np.einsum("ki,ki->k", d, d)
         rr = np.sqrt(q)
@@ -323,11 +299,51 @@ class Mapper:
         hx[:, 0, 2] = -(d @ st) / rr
         hx[:, 1, 2] = (d[:, 1] * st[0] - d[:, 0] * st[1]) / q - 1.0
         nu = np.stack([z[0] - (rr - radius), wrap(z[1] - (np.arctan2(d[:, 1], d[:, 0]) - pose[2]))], axis=1)
+        return self._distances(lms, hx, hp, nu, r)
+
+    def _wall_distances(self, lms: list[_Landmark], z: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """Squared Mahalanobis distances (k,) of z to walls, all at once: the model of
+        :func:`irmap.measurement.wall_h`, batched."""
+        pose = self.pose
+        s, st = mm.sensor_position(pose, self.offset_m)
+        mean = self._means(lms)
+        c, sn = np.cos(mean[:, 1]), np.sin(mean[:, 1])
+        ahead = mean[:, 0] - (s[0] * c + s[1] * sn)
+        sign = np.where(ahead >= 0, 1.0, -1.0)
+        k = len(lms)
+        hx = np.zeros((k, 2, 3))
+        hx[:, 0, 0], hx[:, 0, 1], hx[:, 0, 2] = -sign * c, -sign * sn, -sign * (st[0] * c + st[1] * sn)
+        hx[:, 1, 2] = -1.0
+        hl = np.zeros((k, 2, 2))
+        hl[:, 0, 0], hl[:, 0, 1], hl[:, 1, 1] = sign, sign * (s[0] * sn - s[1] * c), 1.0
+        normal = np.where(ahead >= 0, mean[:, 1], mean[:, 1] + math.pi) - pose[2]
+        nu = np.stack([z[0] - np.abs(ahead), wrap(z[1] - normal)], axis=1)
+        return self._distances(lms, hx, hl, nu, r)
+
+    def _means(self, lms: list[_Landmark]) -> np.ndarray:
+        """The landmarks' means (k, 2)."""
         if self.mode == "slam":
-            cross = hx @ ppl @ hp.transpose(0, 2, 1)
-            S = hx @ ppp @ hx.transpose(0, 2, 1) + cross + cross.transpose(0, 2, 1) + hp @ pll @ hp.transpose(0, 2, 1)
+            slots = np.array([lm.slot for lm in lms])
+            return self.ekf.x[np.stack([slots, slots + 1], axis=1), 0]
+        return np.stack([lm.ekf.x[:, 0] for lm in lms])
+
+    def _distances(self, lms: list[_Landmark], hx: np.ndarray, hl: np.ndarray, nu: np.ndarray,
+                   r: np.ndarray) -> np.ndarray:
+        """nu^T S^-1 nu (k,) for innovations ``nu (k, 2)`` with the Jacobians ``hx (k, 2, 3)``
+        (pose) and ``hl (k, 2, 2)`` (landmark), S = H P H^T + r with the pose's and each
+        landmark's covariances and (SLAM) their correlations."""
+        if self.mode == "slam":
+            slots = np.array([lm.slot for lm in lms])
+            P = self.ekf.P
+            two = np.arange(2)
+            pll = P[slots[:, None, None] + two[None, :, None], slots[:, None, None] + two[None, None, :]]
+            ppl = P[np.arange(3)[None, :, None], slots[:, None, None] + two[None, None, :]]   # (k, 3, 2)
+            cross = hx @ ppl @ hl.transpose(0, 2, 1)
+            S = hx @ P[:3, :3] @ hx.transpose(0, 2, 1) + cross + cross.transpose(0, 2, 1) \
+                + hl @ pll @ hl.transpose(0, 2, 1)
         else:
-            S = hp @ pll @ hp.transpose(0, 2, 1) + hx @ self._pose_cov @ hx.transpose(0, 2, 1)
+            pll = np.stack([lm.ekf.P for lm in lms])
+            S = hl @ pll @ hl.transpose(0, 2, 1) + hx @ self._pose_cov @ hx.transpose(0, 2, 1)
         S = S + r
         return np.einsum("ki,ki->k", nu, np.linalg.solve(S, nu[:, :, None])[:, :, 0])
 
@@ -337,15 +353,13 @@ class Mapper:
         best, best_d2 = None, math.inf
         cands = [lm for lm in self.landmarks if lm.type in _COMPATIBLE[obs.type]]
         points = [lm for lm in cands if lm.type != "plane"]
-        if points:
-            d2 = self._point_distances(points, z, r)
-            k = int(np.argmin(d2))
-            best, best_d2 = points[k], float(d2[k])
-        for lm in cands:
-            if lm.type == "plane":
-                d2, _, _ = self._innovation(lm, z, r)
-                if d2 < best_d2:
-                    best, best_d2 = lm, d2
+        walls = [lm for lm in cands if lm.type == "plane"]
+        for group, distances in ((points, self._point_distances), (walls, self._wall_distances)):
+            if group:
+                d2 = distances(group, z, r)
+                k = int(np.argmin(d2))
+                if d2[k] < best_d2:
+                    best, best_d2 = group[k], float(d2[k])
         if best is not None and best_d2 <= self.gate:
             self._correct(best, z, r)
             self.nis.append(best_d2)

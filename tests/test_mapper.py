@@ -198,10 +198,33 @@ def test_the_factored_update_of_large_maps_equals_filterpys():
     np.testing.assert_allclose(pb, pa, rtol=0, atol=1e-15)
 
 
+def _distance_one_by_one(m, lm, z, r):
+    """The squared Mahalanobis distance of z to one landmark from the scalar models."""
+    pose = m.pose
+    mean, _ = m._mean_cov(lm)
+    if lm.type == "plane":
+        h, (hx, hl) = mm.wall_h(pose, mean, m.offset_m), mm.wall_jacobians(pose, mean, m.offset_m)
+    elif lm.type == "cylinder":
+        h = mm.cylinder_h(pose, mean, lm.radius_m, m.offset_m)
+        hx, hl = mm.cylinder_jacobians(pose, mean, lm.radius_m, m.offset_m)
+    else:
+        h, (hx, hl) = mm.point_h(pose, mean, m.offset_m), mm.point_jacobians(pose, mean, m.offset_m)
+    nu = z - h
+    nu[1] = wrap(nu[1])
+    if m.mode == "slam":
+        idx = np.r_[0:3, lm.slot:lm.slot + 2]
+        hh = np.hstack([hx, hl])
+        s = hh @ m.ekf.P[np.ix_(idx, idx)] @ hh.T + r
+    else:
+        s = hl @ lm.ekf.P @ hl.T + hx @ m.pose_covariance @ hx.T + r
+    return float(nu @ np.linalg.solve(s, nu))
+
+
 @pytest.mark.parametrize("mode", ["slam", "known"])
 def test_the_batched_association_distances_equal_the_one_by_one_ones(mode):
-    """Corners, edges and cylinders (with their radii) scored at once give the Mahalanobis
-    distances of the scalar models, landmark by landmark."""
+    """Corners, edges and cylinders (with their radii), and walls on either side of the
+    table, scored at once give the Mahalanobis distances of the scalar models, landmark by
+    landmark, with residuals that wrap at +-pi."""
     rng = np.random.default_rng(2)
     m = Mapper(mode, pose=(0.3, -0.2, 0.4), pose_covariance=np.diag([1e-4, 2e-4, 3e-4]), offset_m=(0.05, 0.01))
     r = np.diag([0.004 ** 2, math.radians(0.4) ** 2])
@@ -209,10 +232,21 @@ def test_the_batched_association_distances_equal_the_one_by_one_ones(mode):
         kind = ("corner", "edge", "cylinder")[k % 3]
         z = mm.point_h(m.pose, p, m.offset_m)
         m._add(kind, 0.02 + 0.01 * k if kind == "cylinder" else 0.0, np.array([z[0], z[1]]), r)
+    for z in rng.uniform((0.2, -math.pi), (2.0, math.pi), (6, 2)):
+        m._add("plane", 0.0, z, r)
+    m._add("plane", 0.0, np.array([0.02, -0.4]), r)              # the normal along +x, 2 cm ahead
     if mode == "slam":
         m.move((0.1, 0.02, 0.1), np.diag([1e-4, 1e-4, 1e-4]))
     else:
         m.set_pose((0.35, -0.2, 0.45), np.diag([1e-4, 1e-4, 2e-4]))
-    z = np.array([0.9, 2.9])                      # an azimuth near +pi: residuals wrap
-    want = np.array([m._innovation(lm, z, r)[0] for lm in m.landmarks])
-    np.testing.assert_allclose(m._point_distances(m.landmarks, z, r), want, rtol=1e-10)
+    points = [lm for lm in m.landmarks if lm.type != "plane"]
+    walls = [lm for lm in m.landmarks if lm.type == "plane"]
+    # the move takes the table past the last wall: it is seen from its other side
+    s, _ = mm.sensor_position(m.pose, m.offset_m)
+    ahead = [m._mean_cov(lm)[0] for lm in walls]
+    ahead = [rho - s @ [math.cos(phi), math.sin(phi)] for rho, phi in ahead]
+    assert len(walls) == 7 and min(ahead) < 0 < max(ahead)
+    for z in (np.array([0.9, 2.9]), np.array([0.7, -3.1])):       # azimuths near +-pi
+        for group, batched in ((points, m._point_distances), (walls, m._wall_distances)):
+            want = np.array([_distance_one_by_one(m, lm, z, r) for lm in group])
+            np.testing.assert_allclose(batched(group, z, r), want, rtol=1e-10)
