@@ -420,11 +420,13 @@ class Session:
         self.angles = cfg.scan.angles_rad()
 
     def step(self, odometry, scan: ScanReading, true_pose=None, time_s: float = 0.0,
-             moved: bool | None = None, found: list[RoomDetection] | None = None) -> Step:
+             moved: bool | None = None, found: list[RoomDetection] | None = None, with_map: bool = True) -> Step:
         """One stop: move by the odometry (SLAM) or take the pose (known mode: the true
         pose, standing in for an external localisation), detect, fuse. ``moved``: whether
         the odometry is a move to apply (default: for every stop but the first); ``found``:
-        the scan's detections when they are made elsewhere (:func:`detect_stream`)."""
+        the scan's detections when they are made elsewhere (:func:`detect_stream`);
+        ``with_map``: whether the step holds the map (else ``landmarks`` is None, as in a
+        slim step: making it is a good part of a replayed step's cost when nothing looks)."""
         odometry = np.asarray(odometry, dtype=float)
         m = self.mapper
         if m.mode == "slam":
@@ -441,8 +443,8 @@ class Session:
         obs = [Observation(d.type, d.range_m, d.azimuth_rad, d.covariance, d.posterior,
                            d.radius_m if d.type == "cylinder" else None) for d in found]
         ids = m.update(obs)
-        landmarks = m.estimates(confirmed_only=False)
-        radius = {lm.id: lm.radius_m for lm in landmarks if lm.type == "cylinder"}
+        landmarks = m.estimates(confirmed_only=False) if with_map else None
+        radius = {lm.id: lm.radius_m for lm in m.landmarks if lm.type == "cylinder"}
         detections = [MappedDetection(d.type, d.range_m, d.azimuth_rad, d.covariance, d.posterior, i,
                                       _position(pose_before, d, self.cfg.table_offset_m),
                                       radius.get(i, 0.0) if d.type == "cylinder" else 0.0)
@@ -636,8 +638,8 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
     steps = []
     scans = ((item, item[1].intensity_v) for item in _scan_items(reader, cfg, log_path))
     with one_blas_thread():
-        for step in _replayed(cfg, session, detect_stream(detector, session.angles, cfg.scan.circular, scans,
-                                                          workers, counts=counts)):
+        detected = detect_stream(detector, session.angles, cfg.scan.circular, scans, workers, counts=counts)
+        for step in _replayed(cfg, session, detected, with_map=on_step is not None):
             if steps:
                 steps[-1] = steps[-1].slim()
             steps.append(step)
@@ -645,13 +647,16 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
                 on_step(step)
             if progress:
                 progress(len(steps), None, "replay")
+        if steps and steps[-1].landmarks is None:          # the map after the last step
+            steps[-1] = dataclasses.replace(steps[-1], landmarks=session.mapper.estimates(confirmed_only=False))
     if progress and steps:
         progress(len(steps), len(steps), "replay")
     return cfg, steps, detector, reader.skipped
 
 
-def _replayed(cfg: SessionConfig, session: Session, detected):
-    """The session's steps from the logged scans and their detections, lost scans bridged."""
+def _replayed(cfg: SessionConfig, session: Session, detected, with_map: bool):
+    """The session's steps from the logged scans and their detections, lost scans bridged;
+    ``with_map``: as :meth:`Session.step`'s."""
     last, last_pose = None, None
     for (index, reading, odo, true_pose, time_s, here), found in detected:
         moved = None
@@ -661,7 +666,7 @@ def _replayed(cfg: SessionConfig, session: Session, detected):
             odo = _between(cfg.start_pose if last_pose is None else last_pose, here)
             moved = True
         last, last_pose = index, here
-        yield session.step(odo, reading, true_pose, time_s, moved, found)
+        yield session.step(odo, reading, true_pose, time_s, moved, found, with_map)
 
 
 def _scan_items(reader, cfg: SessionConfig, log_path):
