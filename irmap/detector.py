@@ -384,6 +384,7 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
     import multiprocessing
     import pickle
     import tempfile
+    import threading
     import time
     import warnings
     from pathlib import Path
@@ -400,9 +401,20 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
             ctx.set_forkserver_preload(["irmap.detector"])
         else:
             ctx = multiprocessing.get_context("spawn")
-        pool = ctx.Pool(workers, _start_worker, (str(path), angles_rad, circular))
-        ready, since = pool.apply_async(_worker_ready), time.perf_counter()
-        up = False
+        # the pool is made in a thread: its first worker waits for the server's imports (a
+        # second or so), and this process detects meanwhile
+        made: dict = {}
+
+        def make_pool():
+            try:
+                made["pool"] = ctx.Pool(workers, _start_worker, (str(path), angles_rad, circular))
+            except Exception as exc:                     # reported below
+                made["error"] = f"{type(exc).__name__}: {exc}"
+
+        maker = threading.Thread(target=make_pool, name="irmap-pool", daemon=True)
+        maker.start()
+        pool, ready, since = None, None, time.perf_counter()
+        up, starting = False, True
         pending = collections.deque()            # (items, job) for batches of scans
         batch_items, batch = [], []
 
@@ -419,15 +431,21 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
 
         try:
             for item, scan in scans:
-                if ready is not None:
+                if starting:
                     why = None
-                    if ready.ready():
+                    if pool is None and not maker.is_alive():
+                        pool, why = made.get("pool"), made.get("error")
+                        ready = None if pool is None else pool.apply_async(_worker_ready)
+                    if ready is not None and ready.ready():
                         why, ready = ready.get(), None
                         up = why is None
                     elif time.perf_counter() - since > _START_S:
-                        why, ready = f"not up in {_START_S:.0f} s", None
+                        why = f"not up in {_START_S:.0f} s"
+                    if why is not None or up:
+                        starting = False
                     if why is not None:
-                        pool.terminate()
+                        if pool is not None:
+                            pool.terminate()
                         warnings.warn(f"the worker processes did not start ({why}); detecting in this process",
                                       RuntimeWarning, stacklevel=2)
                 if not up:
@@ -446,8 +464,11 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
             while pending:
                 yield from results(*pending.popleft())
         finally:
-            pool.terminate()                 # every result wanted is in; idle or starting workers go
-            pool.join()
+            maker.join()                     # the pool is made (or failed) before it is ended
+            pool = made.get("pool")
+            if pool is not None:
+                pool.terminate()             # every result wanted is in; idle or starting workers go
+                pool.join()
 
 
 _WORKER: tuple | str | None = None
