@@ -91,23 +91,23 @@ def humps(v: np.ndarray, floor_v: float, prominence_v: float, circular: bool,
         for direction in (-1, +1):
             k = i + direction
             nb = idx[k % n] if (circular or 0 <= k < n) else None
-            j, path, end, valley = pk, [], pk, False
-            for _ in range(p):
-                nj = j + direction
-                if not circular and not 0 <= nj < p:
-                    break
-                nj %= p
-                if not above[nj]:
-                    break
-                if nb is not None and nj == nb:
-                    valley = True
-                    break
-                path.append(nj)
-                j = nj
-            if valley and path:
-                end = min(path, key=lambda q: (s[q], q))
-            elif path:
-                end = path[-1]
+            # the positions walked from the peak: on until the reading drops below the floor
+            # or the neighbour's peak is reached (a valley between them)
+            if circular:                     # once round, back to the peak itself at most
+                seq = (pk + direction * np.arange(1, p + 1)) % p
+            else:
+                seq = np.arange(pk + 1, p) if direction > 0 else np.arange(pk - 1, -1, -1)
+            below = np.flatnonzero(~above[seq])
+            stop = int(below[0]) if below.size else seq.size
+            at_nb = seq.size if nb is None else int(((nb - pk) * direction - 1) % p)
+            valley = at_nb < stop
+            path = seq[:min(stop, at_nb)]
+            end = pk
+            if valley and path.size:
+                low = s[path]
+                end = int(path[low == low.min()].min())          # the valley's lowest point
+            elif path.size:
+                end = int(path[-1])
             ends.append((int(end), valley))
         (lo, lo_v), (hi, hi_v) = ends
         out.append(Hump(int(pk), lo, hi, lo_v, hi_v, float(v[pk])))

@@ -165,3 +165,14 @@ def test_touching_humps_across_the_wrap():
     assert (a.peak, b.peak) == (20, 1190)
     assert a.lo_valley and b.hi_valley and not a.hi_valley and not b.lo_valley
     assert a.lo == b.hi == pytest.approx(5, abs=1)
+
+
+def test_one_hump_above_the_floor_all_round_is_its_own_neighbour():
+    """A full turn that never drops to the floor (a robot in a small painted ring) holds one
+    hump; walked round the circle each way it meets its own peak: a valley on both sides at
+    the turn's lowest reading."""
+    v = 0.5 + gaussian(300, 1.0, sigma=40)
+    v[999:1002] = 0.48, 0.40, 0.46                   # the lowest point, after smoothing too
+    (h,) = humps(v, FLOOR_V, PROMINENCE_V, circular=True)
+    assert h.peak == 300
+    assert (h.lo, h.hi, h.lo_valley, h.hi_valley) == (1000, 1000, True, True)
