@@ -160,17 +160,23 @@ class _Shifts:
         self.total = float(w.sum())
         on = [np.nonzero(row)[0] for row in w]
         self.support = [(int(i[0]), int(i[-1])) if i.size else None for i in on]   # per sensor, padded
+        # a mask that is one run of positions a sensor (a return's) needs no product with
+        # the mask: its sums of the references are differences of their running sums
+        self.runs = all(i.size == 0 or i[-1] - i[0] + 1 == i.size for i in on) and bool(np.all((w == 0) | (w == 1)))
 
     def window(self, first: int, g: int):
         """For shifts first, first + 1, ... (g of them): the masked scan and the mask, both
         (g, c), on the positions of (s p) that any of the shifts reaches inside the mask (the
         others hold zeros in both and add nothing): ``spans``, a run (start in (s p),
         length) per sensor, laid end to end; the sum of the masked scan's squares and the
-        mask's count, both (g,). A shift that keeps less than half of the mask inside the
-        window counts 0: it is not tried (an empty overlap would fit perfectly)."""
+        mask's count, both (g,); and, for a mask of runs, where each shift's run of each
+        sensor starts and ends in (s p), ``bounds (2, n, g)`` (else None). A shift that keeps
+        less than half of the mask inside the window counts 0: it is not tried (an empty
+        overlap would fit perfectly)."""
         lo = min(max(self.pad + first, 0), self.o.shape[1] - g)
         rows = slice(lo, lo + g)
-        o, w, spans = [], [], []
+        o, w, spans, starts, stops = [], [], [], [], []
+        r = np.arange(lo, lo + g)
         for k, reach in enumerate(self.support):
             if reach is None:
                 continue
@@ -179,46 +185,60 @@ class _Shifts:
                 o.append(self.o[k, rows, c0:c1])
                 w.append(self.w[k, rows, c0:c1])
                 spans.append((k * self.p + c0, c1 - c0))
+                a = np.clip(reach[0] - r, 0, self.p)
+                starts.append(k * self.p + a)
+                stops.append(k * self.p + np.maximum(np.clip(reach[1] - r + 1, 0, self.p), a))
         o = np.concatenate(o, axis=1) if o else np.zeros((g, 0))
         w = np.concatenate(w, axis=1) if w else np.zeros((g, 0))
-        ends = np.arange(lo, lo + g)
-        count = self.count[ends + self.p] - self.count[ends]
+        bounds = np.array([starts, stops], dtype=int).reshape(2, len(starts), g) if self.runs else None
+        count = self.count[r + self.p] - self.count[r]
         count[count < _MIN_OVERLAP * self.total] = 0.0
-        return o, w, self.oo[ends + self.p] - self.oo[ends], count, spans
+        return o, w, self.oo[r + self.p] - self.oo[r], count, spans, bounds
 
 
 def _products(refs):
     """What :func:`_fit` needs of a type's references ``(k, s, p)``, per pair (j, j + 1) with
-    a = r_j and d = r_{j+1} - r_j, flattened over (s p): [a, d] as (k - 1, 2, s p) and
-    [a², a d, d²] as (k - 1, 3, s p), so that a run of pairs is one matrix without a copy."""
+    a = r_j and d = r_{j+1} - r_j, flattened over (s p): [a, d] as (k - 1, 2, s p), so that
+    a run of pairs is one matrix without a copy, and the running sums of [a², a d, d²] over
+    (s p), (k - 1, 3, s p + 1), starting at 0."""
     k = refs.shape[0]
     a = refs[:-1].reshape(k - 1, -1)
     d = refs[1:].reshape(k - 1, -1) - a
-    return np.stack([a, d], axis=1), np.stack([a * a, a * d, d * d], axis=1)
+    squares = np.stack([a * a, a * d, d * d], axis=1)
+    return np.stack([a, d], axis=1), np.concatenate([np.zeros((k - 1, 3, 1)), np.cumsum(squares, axis=-1)], axis=-1)
 
 
-def _fit(o, w, oo, count, spans, refs, pairs, products=None):
+def _fit(o, w, oo, count, spans, bounds, refs, pairs, products=None):
     """Best blend of each reference pair at each shift.
 
     o, w (g, c): the masked observation and the mask at each shift on the runs ``spans`` of
-    (s p) (:meth:`_Shifts.window`), oo, count (g,): the sums of o^2 and w (a count of 0: a
-    shift not tried, cost inf); refs (k, s, p), pairs (m,). Returns the cost (g, m) (squared
+    (s p), ``bounds``: where the mask's runs lie at each shift, or None
+    (:meth:`_Shifts.window`); oo, count (g,): the sums of o^2 and w (a count of 0: a shift
+    not tried, cost inf); refs (k, s, p), pairs (m,). Returns the cost (g, m) (squared
     error scaled to the full window), and the best pair j, its blend t, its shift g.
 
     The squared error sum w (o - a - t d)^2 expands into correlations of the observation and
-    the mask with the references, so that it takes two matrix products a run (the runs are
-    read in place: no copy of the references).
+    the mask with the references: one matrix product a run of positions (read in place: no
+    copy of the references) for the observation's, and for the mask's, differences of the
+    references' running sums (a mask of runs) or a matrix product as well.
     """
     first, m = int(pairs[0]), len(pairs)                               # pairs run consecutively
-    oad, waa = products or _products(refs)
+    oad, running = products or _products(refs)
+    pick = running[first:first + m]                                    # (m, 3, s p + 1)
     g, q = o.shape[0], refs[0].size
-    x, y, at = np.zeros((g, 2 * m)), np.zeros((g, 3 * m)), 0
+    x, at = np.zeros((g, 2 * m)), 0
+    y = np.zeros((g, 3 * m)) if bounds is None else None
     for start, n in spans:
         run = slice(start, start + n)
         x += o[:, at:at + n] @ oad[first:first + m, :, run].reshape(2 * m, n).T       # sum o a, sum o d
-        y += w[:, at:at + n] @ waa[first:first + m, :, run].reshape(3 * m, n).T       # sum w a², w a d, w d²
+        if bounds is None:                                                          # sum w a², w a d, w d²
+            y += w[:, at:at + n] @ np.diff(pick[:, :, start:start + n + 1], axis=-1).reshape(3 * m, n).T
         at += n
-    x, y = x.reshape(g, m, 2), y.reshape(g, m, 3)
+    x = x.reshape(g, m, 2)
+    if bounds is None:
+        y = y.reshape(g, m, 3)
+    else:
+        y = (pick[:, :, bounds[1]] - pick[:, :, bounds[0]]).sum(axis=2).transpose(2, 0, 1)   # (g, m, 3)
     num = x[..., 1] - y[..., 1]                                        # sum w (o - a) d
     den = y[..., 2]                                                    # sum w d^2
     ee = oo[:, None] - 2.0 * x[..., 0] + y[..., 0]                     # sum w (o - a)^2
