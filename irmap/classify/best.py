@@ -163,6 +163,7 @@ class _Shifts:
         # a mask that is one run of positions a sensor (a return's) needs no product with
         # the mask: its sums of the references are differences of their running sums
         self.runs = all(i.size == 0 or i[-1] - i[0] + 1 == i.size for i in on) and bool(np.all((w == 0) | (w == 1)))
+        self._made: dict = {}                  # windows by (first, g): types and variants share them
 
     def window(self, first: int, g: int):
         """For shifts first, first + 1, ... (g of them): the masked scan and the mask, both
@@ -173,6 +174,12 @@ class _Shifts:
         sensor starts and ends in (s p), ``bounds (2, n, g)`` (else None). A shift that keeps
         less than half of the mask inside the window counts 0: it is not tried (an empty
         overlap would fit perfectly)."""
+        made = self._made.get((first, g))
+        if made is None:
+            made = self._made[(first, g)] = self._window(first, g)
+        return made
+
+    def _window(self, first: int, g: int):
         lo = min(max(self.pad + first, 0), self.o.shape[1] - g)
         rows = slice(lo, lo + g)
         o, w, spans, starts, stops = [], [], [], [], []
@@ -185,9 +192,9 @@ class _Shifts:
                 o.append(self.o[k, rows, c0:c1])
                 w.append(self.w[k, rows, c0:c1])
                 spans.append((k * self.p + c0, c1 - c0))
-                a = np.clip(reach[0] - r, 0, self.p)
+                a = np.minimum(np.maximum(reach[0] - r, 0), self.p)
                 starts.append(k * self.p + a)
-                stops.append(k * self.p + np.maximum(np.clip(reach[1] - r + 1, 0, self.p), a))
+                stops.append(k * self.p + np.maximum(np.minimum(reach[1] - r + 1, self.p), a))
         o = np.concatenate(o, axis=1) if o else np.zeros((g, 0))
         w = np.concatenate(w, axis=1) if w else np.zeros((g, 0))
         bounds = np.array([starts, stops], dtype=int).reshape(2, len(starts), g) if self.runs else None
@@ -242,10 +249,11 @@ def _fit(o, w, oo, count, spans, bounds, refs, pairs, products=None):
     num = x[..., 1] - y[..., 1]                                        # sum w (o - a) d
     den = y[..., 2]                                                    # sum w d^2
     ee = oo[:, None] - 2.0 * x[..., 0] + y[..., 0]                     # sum w (o - a)^2
-    t = np.clip(num / np.maximum(den, 1e-300), 0.0, 1.0)
+    ratio = np.maximum(num / np.maximum(den, 1e-300), 0.0)             # (np.clip costs more, here)
+    t = np.minimum(ratio, 1.0)
     if first + m == refs.shape[0] - 1:
         # past the farthest reference the blend may go one step beyond it
-        t[:, -1] = np.clip(num[:, -1] / np.maximum(den[:, -1], 1e-300), 0.0, 2.0)
+        t[:, -1] = np.minimum(ratio[:, -1], 2.0)
     sse = np.maximum(ee - t * (2.0 * num - t * den), 0.0)
     cost = np.where(count[:, None] > 0, sse * (q / np.maximum(count, 1.0))[:, None], np.inf)
     gi, j = divmod(int(np.argmin(cost)), m)
