@@ -70,6 +70,7 @@ class TemplateFit:
         level, step, n_shift, shifts, p = pr.level_v, pr.step_rad, pr.n_shift, pr.shifts, scan.shape[-1]
         saturated = level >= lib.saturation_v - lib.saturation_tol_v
         costs, ranges, azimuths = np.full(4, np.inf), np.full(4, np.nan), np.full(4, np.nan)
+        tried = []
         for k, kind in enumerate(TARGET_TYPES):
             r = lib[kind]
             if kind not in types or r.range_m.size < 2:
@@ -78,9 +79,13 @@ class TemplateFit:
             products = lib.derived.get(("best", kind))
             if products is None:
                 products = lib.derived[("best", kind)] = _products(r.scans)
-            # start from the whole-scan cross-correlation with this type's likeliest reference:
-            # robust where a pattern runs out of the window, where the centre is ambiguous
-            centre = _lag(pr.spectrum, _spectrum(lib, kind, int(pairs[len(pairs) // 2]), pr.n_fft), p)
+            tried.append((k, r, pairs, products, _spectrum(lib, kind, int(pairs[len(pairs) // 2]), pr.n_fft)))
+        if not tried:
+            return costs, ranges, azimuths, saturated
+        # start from the whole-scan cross-correlation with each type's likeliest reference:
+        # robust where a pattern runs out of the window, where the centre is ambiguous
+        centres = _lags(pr.spectrum, np.stack([t[4] for t in tried]), p)
+        for (k, r, pairs, products, _), centre in zip(tried, centres):
             for _ in range(_RECENTRES):          # follow the optimum if it sits on the window's edge
                 first = centre - n_shift
                 cost, j, t, g = _fit(*shifts.window(first, 2 * n_shift + 1), r.scans, pairs, products)
@@ -117,13 +122,14 @@ def _spectrum(lib: ReferenceLibrary, kind: str, j: int, n: int) -> np.ndarray:
     return out
 
 
-def _lag(spectrum: np.ndarray, ref_spectrum: np.ndarray, p: int) -> int:
-    """Shift in grid steps of a scan against a reference, both (s, p), maximising their
-    cross-correlation, from the scan's spectrum and the reference's conjugate one."""
+def _lags(spectrum: np.ndarray, ref_spectra: np.ndarray, p: int) -> list[int]:
+    """Shifts in grid steps of a scan against references, all (s, p), maximising their
+    cross-correlation, from the scan's spectrum and the references' conjugate ones
+    ``(t, s, n // 2 + 1)``: t shifts."""
     n = 2 * (spectrum.shape[-1] - 1)
-    corr = np.fft.irfft((spectrum * ref_spectrum).sum(axis=0), n)
-    corr = np.concatenate([corr[-(p - 1):], corr[:p]])
-    return int(np.argmax(corr)) - (p - 1)
+    corr = np.fft.irfft((spectrum[None] * ref_spectra).sum(axis=1), n, axis=-1)
+    corr = np.concatenate([corr[:, -(p - 1):], corr[:, :p]], axis=1)
+    return [int(i) - (p - 1) for i in np.argmax(corr, axis=1)]
 
 
 @dataclass(frozen=True)
