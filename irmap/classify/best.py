@@ -177,7 +177,8 @@ class _Shifts:
         others hold zeros in both and add nothing): ``spans``, a run (start in (s p),
         length) per sensor, laid end to end; the sum of the masked scan's squares and the
         mask's count, both (g,); and, for a mask of runs, where each shift's run of each
-        sensor starts and ends in (s p), ``bounds (2, n, g)`` (else None). A shift that keeps
+        sensor starts and ends in (s p), ``bounds (2, n, g)`` (else None, and for runs the
+        mask is (g, 0): not needed). A shift that keeps
         less than half of the mask inside the window counts 0: it is not tried (an empty
         overlap would fit perfectly)."""
         made = self._made.get((first, g))
@@ -196,7 +197,8 @@ class _Shifts:
             c0, c1 = max(reach[0] - (lo + g - 1), 0), min(reach[1] - lo + 1, self.p)
             if c0 < c1:
                 o.append(self.o[k, rows, c0:c1])
-                w.append(self.w[k, rows, c0:c1])
+                if not self.runs:              # runs need no mask: bounds say where it lies
+                    w.append(self.w[k, rows, c0:c1])
                 spans.append((k * self.p + c0, c1 - c0))
                 a = np.minimum(np.maximum(reach[0] - r, 0), self.p)
                 starts.append(k * self.p + a)
@@ -224,9 +226,9 @@ def _products(refs):
 def _fit(o, w, oo, count, spans, bounds, refs, pairs, products=None):
     """Best blend of each reference pair at each shift.
 
-    o, w (g, c): the masked observation and the mask at each shift on the runs ``spans`` of
-    (s p), ``bounds``: where the mask's runs lie at each shift, or None
-    (:meth:`_Shifts.window`); oo, count (g,): the sums of o^2 and w (a count of 0: a shift
+    o (g, c): the masked observation at each shift on the runs ``spans`` of (s p);
+    ``bounds``: where the mask's runs lie at each shift, or None, and then w (g, c) is the
+    mask (:meth:`_Shifts.window`); oo, count (g,): the sums of o^2 and w (a count of 0: a shift
     not tried, cost inf); refs (k, s, p), pairs (m,). Returns the cost (g, m) (squared
     error scaled to the full window), and the best pair j, its blend t, its shift g.
 
