@@ -2,7 +2,7 @@
 process and with worker processes, without Rerun and while saving an .rrd; and the .rrd's
 and the log's size per scan.
 
-    python benchmarks/replay.py [LOG] [--scans 1000] [--workers N]
+    python benchmarks/replay.py [LOG] [--scans 1000] [--workers N] [--repeat 3]
 
 Without LOG it replays a session of at least ``--scans`` scans of configs/room.yaml (its
 loop scanned every few cm), made once and kept in the reference cache folder ($IRMAP_CACHE,
@@ -16,6 +16,8 @@ import os
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 from irmap.session import load_session, plan, replay, run
 from irmap.viewer import SessionView, open_recording
@@ -45,38 +47,59 @@ def long_session(scans: int) -> Path:
     return log
 
 
+def cold_workers():
+    """Stop the worker server, if one runs, so that each replay starts its workers as a
+    fresh ``irmap replay`` does (the server imports irmap once: about a second)."""
+    import multiprocessing.forkserver as forkserver
+
+    stop = getattr(forkserver._forkserver, "_stop", None)          # CPython's, for its own tests
+    if stop is not None:
+        stop()
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("log", nargs="?")
     ap.add_argument("--scans", type=int, default=1000, help="length of the made-up session (without LOG)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each replay (the median is compared)")
     args = ap.parse_args()
     log = Path(args.log) if args.log else long_session(args.scans)
     cfg, steps, detector, _ = replay(log, workers=1)               # references, caches
     n = len(steps)
-    timed = {}
+    rates = {}
 
     def timed_replay(label, **kw):
-        t0 = time.perf_counter()
         counts = {}
+        view = None
+        if kw.pop("rrd", False):
+            rec = open_recording("irmap-bench", save=rrd)
+            view = SessionView(rec, cfg.table_offset_m)
+            if cfg.truth is not None:
+                view.log_truth(cfg.truth)
+            kw["on_step"] = view.log_step
+        cold_workers()
+        t0 = time.perf_counter()
         replay(log, detector=detector, counts=counts, **kw)
-        timed[label] = time.perf_counter() - t0
-        print(f"{label:<38}: {n / timed[label]:7.1f} scans/s   (detected here {counts['here']}, "
+        rate = n / (time.perf_counter() - t0)
+        if view is not None:
+            rec.disconnect()
+        rates.setdefault(label, []).append(rate)
+        print(f"{label:<38}: {rate:7.1f} scans/s   (detected here {counts['here']}, "
               f"by workers {counts['workers']})")
 
     print(f"{n} scans of {log.name} ({cfg.scan.count} positions x {cfg.n_sensors} sensors), "
-          f"{args.workers} worker(s)")
-    timed_replay("replay, one process, no Rerun", workers=1)
-    timed_replay(f"replay, {args.workers} workers, no Rerun", workers=args.workers)
+          f"{args.workers} worker(s), {args.repeat} run(s) of each")
     rrd = Path(tempfile.mkdtemp()) / "replay.rrd"
-    rec = open_recording("irmap-bench", save=rrd)
-    view = SessionView(rec, cfg.table_offset_m)
-    if cfg.truth is not None:
-        view.log_truth(cfg.truth)
-    timed_replay(f"replay, {args.workers} workers, saving an .rrd", workers=args.workers, on_step=view.log_step)
-    rec.disconnect()
-    one, many, viewed = timed.values()
-    print(f"workers against one process: {one / many:.2f} x the speed; the .rrd costs {viewed / many:.2f} x the time")
+    for _ in range(args.repeat):
+        timed_replay("replay, one process, no Rerun", workers=1)
+        timed_replay(f"replay, {args.workers} workers, no Rerun", workers=args.workers)
+        timed_replay(f"replay, {args.workers} workers, saving an .rrd", workers=args.workers, rrd=True)
+    print("medians (min-max):")
+    for label, r in rates.items():
+        print(f"  {label:<36}: {np.median(r):7.1f} scans/s ({min(r):.1f}-{max(r):.1f})")
+    one, many, viewed = (float(np.median(r)) for r in rates.values())
+    print(f"workers against one process: {many / one:.2f} x the speed; the .rrd costs {many / viewed:.2f} x the time")
     print(f".rrd size        : {rrd.stat().st_size / n / 1024:7.1f} KiB per scan")
     print(f"session log size : {log.stat().st_size / n / 1024:7.1f} KiB per scan")
 
