@@ -166,3 +166,33 @@ def test_the_template_fit_equals_the_squared_error_summed_directly():
     assert np.all(np.isinf(cost))
     cost, *_ = _fit(*_Shifts(scan, np.zeros_like(mask), reach=5).window(0, g), refs, np.arange(0, 3))
     assert np.all(np.isinf(cost))
+
+
+def test_the_fit_covariance_predicts_the_spread_of_fits_to_noisy_scans(protocol_sets):
+    """Scans made of a known blend of two plane references plus white noise: the spread of
+    best's range over 300 noise draws is the fit's own covariance, sigma^2 (J^T J)^-1 (the
+    least-squares estimate's, for a model that is exact), within 30 %; its azimuth's is
+    conservative (measured: 2.7 times the spread's variance, which the whole-step shifts and
+    their parabola explain), and at most 4 times."""
+    from irmap.classify.best import TemplateFit
+    from irmap.references import ReferenceLibrary
+
+    lib = ReferenceLibrary(protocol_sets["refs-dual"])
+    method = TemplateFit()
+    r = lib["plane"]
+    j = r.range_m.size // 2
+    truth = 0.5 * (r.scans[j] + r.scans[j + 1])
+    rng = np.random.default_rng(3)
+    est, covs = [], []
+    for _ in range(300):
+        scan = truth + rng.normal(0.0, 0.01, truth.shape)
+        prepared = method.prepare(lib.angles_rad, scan, lib.noise_v)
+        details = {}
+        _, ranges, azimuths, _ = method.fit(lib, lib.angles_rad, scan, types=("plane",), prepared=prepared,
+                                            details=details)
+        est.append((ranges[0], azimuths[0]))
+        covs.append(method.covariance(lib, "plane", details[0], prepared))
+    spread, predicted = np.cov(np.array(est).T), np.mean(covs, axis=0)
+    assert np.mean(est, axis=0)[0] == pytest.approx(0.5 * (r.range_m[j] + r.range_m[j + 1]), abs=2e-4)
+    assert 0.7 < predicted[0, 0] / spread[0, 0] < 1.3
+    assert 1.0 < predicted[1, 1] / spread[1, 1] < 4.0

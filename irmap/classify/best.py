@@ -61,11 +61,13 @@ class TemplateFit:
                         np.fft.rfft(scan, n_fft), n_fft)
 
     def fit(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray, summary=None,
-            mask: np.ndarray | None = None, types=TARGET_TYPES, prepared: "Prepared | None" = None):
+            mask: np.ndarray | None = None, types=TARGET_TYPES, prepared: "Prepared | None" = None,
+            details: dict | None = None):
         """Per type (4,): the squared error of the best fit (scaled to the whole window, inf
         for a type not tried), its range and azimuth; and whether the scan is saturated.
         ``prepared``: :meth:`prepare`'s result for this scan and mask, when several libraries
-        fit the same window."""
+        fit the same window; ``details``, when given, gets each type's best fit as
+        ``{type index: (pair j, blend t, shift in grid steps)}`` (for :meth:`covariance`)."""
         pr = prepared or self.prepare(angles, scan, lib.noise_v, summary, mask)
         level, step, n_shift, shifts, p = pr.level_v, pr.step_rad, pr.n_shift, pr.shifts, scan.shape[-1]
         saturated = level >= lib.saturation_v - lib.saturation_tol_v
@@ -97,7 +99,36 @@ class TemplateFit:
             costs[k] = cost[g, j]
             ranges[k] = r.range_m[pairs[j]] + t * (r.range_m[pairs[j] + 1] - r.range_m[pairs[j]])
             azimuths[k] = theta
+            if details is not None:
+                details[k] = (int(pairs[j]), t, first + g)
         return costs, ranges, azimuths, saturated
+
+    def covariance(self, lib: ReferenceLibrary, kind: str, detail, prepared: "Prepared") -> np.ndarray:
+        """The covariance (2, 2) of a fit's (range_m, azimuth_rad), from the fit itself: the
+        least-squares estimate's sigma^2 (J^T J)^-1, with J the model's derivatives in range
+        and azimuth over the compared positions and sigma^2 the residual's variance, inflated
+        by the residual's correlation from one position to the next, rho, as (1 + rho) /
+        (1 - rho) (fewer independent samples than positions: a misfit is smooth, not white).
+        ``detail``: the type's entry of :meth:`fit`'s ``details``."""
+        j, t, shift = detail
+        r = lib[kind]
+        a = r.scans[j]
+        d = r.scans[j + 1] - a
+        model = a + t * d                                              # (s, p), in the window's frame
+        sh = prepared.shifts
+        row = min(max(sh.pad + shift, 0), sh.o.shape[1] - 1)
+        w, o = sh.w[:, row, :], sh.o[:, row, :]                        # the scan read at this shift
+        jr = d / (r.range_m[j + 1] - r.range_m[j])                     # d model / d range
+        ja = -np.gradient(model, prepared.step_rad, axis=1)            # d model / d azimuth
+        res = w * (o - model)
+        n = float(w.sum())
+        var = float((res * res).sum()) / max(n, 1.0)
+        both = w[:, 1:] * w[:, :-1]
+        den = float((res * res).sum())
+        rho = float((both * res[:, 1:] * res[:, :-1]).sum()) / den if den > 0 else 0.0
+        rho = min(max(rho, 0.0), 0.999)
+        info = np.array([[np.sum(w * jr * jr), np.sum(w * jr * ja)], [np.sum(w * jr * ja), np.sum(w * ja * ja)]])
+        return var * (1.0 + rho) / (1.0 - rho) * np.linalg.inv(info)
 
     def _pairs(self, lib: ReferenceLibrary, kind: str, level: float, saturated: bool) -> np.ndarray:
         """First indices j of the (j, j + 1) reference pairs worth fitting."""
