@@ -41,9 +41,10 @@ from .protocol import Grid, Lab, ProtocolConfig
 from .references import ReferenceLibrary
 from .segmentation import Return, returns
 
-__all__ = ["Variant", "Detector", "variant_references", "RoomDetection", "detect_stream"]
+__all__ = ["Variant", "Detector", "variant_references", "RoomDetection", "detect_stream", "near_limit"]
 
 _SINGLE_TYPES = ("plane", "edge", "cylinder")
+_GAP_SHRINK = 16.0        # leave-one-out variance over in-grid variance: (2 gaps / 1 gap)^2 squared
 
 
 @dataclass(frozen=True)
@@ -115,10 +116,11 @@ class Detector:
     max_parallax_rad : the largest lag between the sensors of a pair (closest target)
     min_peak_v : a return whose peak is lower is too faint to localise: undecided
     rms_v, rms_fraction : a fit whose residual RMS exceeds ``rms_v + rms_fraction * peak`` is
-        undecided (it explains the return no better than a neighbour or a mixed surface would)
-    sigma_scale : type -> factor on the standard deviations learned from the references: a
-        room's returns (surfaces that mix materials, walls cut short) miss more than the
-        references' leave-one-out spread says
+        undecided (it explains the return no better than a neighbour or a mixed surface would);
+        below it, the covariance grows as the residual nears it (:func:`near_limit`)
+    sigma_scale : type -> factor on the detections' standard deviations (each fit's own, for
+        planes; the references' leave-one-out spread, for the others): a room's returns
+        (surfaces that mix materials, walls cut short) miss more than either says
     """
 
     def __init__(self, libraries: dict[Variant, ReferenceLibrary], floor_v: float, prominence_v: float,
@@ -139,6 +141,7 @@ class Detector:
         self.sigma_scale = {t: 1.0 for t in TARGET_TYPES} | dict(sigma_scale or {})
         self.cliff_fraction = 0.15               # a wall's end is a cliff if 4 deg inside it reads this much of its peak
         self.cliff_bearing_var_rad2 = math.radians(0.5) ** 2
+        self._variants = {v.name: v for v in libraries}
 
     def detect(self, angles_rad: np.ndarray, scan_v: np.ndarray, circular: bool) -> list[RoomDetection]:
         """Detections of one scan ``(s, p)`` on the evenly spaced table angles ``(p,)``."""
@@ -197,7 +200,8 @@ class Detector:
                 continue
             r = wall.range_m / c
             t = math.tan(difference(beta, wall.azimuth_rad))
-            var_r = wall.covariance[0, 0] / c ** 2 + (r * t) ** 2 * self.cliff_bearing_var_rad2
+            wall_var = self.calibrations[self._variants[wall.variant]].range_var_m2[0]   # the references' for a plane
+            var_r = wall_var / c ** 2 + (r * t) ** 2 * self.cliff_bearing_var_rad2
             out.append(RoomDetection("edge", r, wrap(beta), np.array([0.05, 0.0, 0.9, 0.05]),
                                      np.diag([var_r, self.cliff_bearing_var_rad2]), wall.variant, 0.0))
         return out
@@ -228,7 +232,7 @@ class Detector:
             # no unturned reference explains it: an edge seen off its bisector?
             turned = self._best(sub, mask, ("edge",), turned=True, summary=summary)
             if turned is not None and (found is None or turned[0] < found[0]):
-                found = turned[:5] + (np.minimum(turned[5], found[5]) if found is not None else turned[5],)
+                found = turned[:5] + (np.minimum(turned[5], found[5]) if found is not None else turned[5],) + turned[6:]
         if found is not None and found[0] > limit:
             # a wall cut short by its ends (a pillar's face) has cliffs no reference has:
             # fit a plane to its core alone, or to the return less its cliffs
@@ -239,7 +243,7 @@ class Detector:
                     found = plane
         if found is None:
             return None
-        rms, k, range_m, az, variant, per_type = found
+        rms, k, range_m, az, variant, per_type, fit = found
         azimuth = wrap(centre + az)
         farthest = float(self.libraries[variant][TARGET_TYPES[k]].range_m.max())
         if rms > limit or peak < self.min_peak_v or range_m > farthest:
@@ -248,8 +252,18 @@ class Detector:
         cal = self.calibrations[variant]
         scores = -per_type / max(float(per_type[k]), 1e-12)
         post = np.exp(_log_softmax(cal.beta * scores))
-        cov = np.diag([cal.range_var_m2[k], cal.azimuth_var_rad2[k]])
         kind = TARGET_TYPES[k]
+        loo = np.diag([cal.range_var_m2[k], cal.azimuth_var_rad2[k]])
+        if kind == "plane":
+            # the fit's own covariance, plus the references' error between grid ranges:
+            # leaving one out doubles the range gap, and linear interpolation's error grows
+            # with the square of the gap, so a sixteenth of the leave-one-out variance
+            cov = self.method.covariance(self.libraries[variant], kind, *fit) + loo / _GAP_SHRINK
+        else:
+            # the leave-one-out covariance: an edge fitted off its bisector is off by 1-4 cm
+            # and 1 deg with a residual that does not show it (docs/mapping.md)
+            cov = loo
+        cov = cov * near_limit(rms, limit)
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
                              variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
 
@@ -279,8 +293,9 @@ class Detector:
 
     def _best(self, sub, mask, types, turned: bool, summary):
         """The best fit over the unturned variants (or the turned ones): (residual RMS over the
-        mask, type index, range, azimuth in the window, variant, per-type costs (4,)), or None.
-        ``summary``: the window's (:func:`~irmap.classify.base.summarize`)."""
+        mask, type index, range, azimuth in the window, variant, per-type costs (4,), what
+        :meth:`TemplateFit.covariance` needs of the fit), or None. ``summary``: the window's
+        (:func:`~irmap.classify.base.summarize`)."""
         best, per_type, prepared = None, np.full(4, np.inf), None
         for variant, lib in self.libraries.items():
             if bool(variant.edge_orientation_rad) != turned:
@@ -290,17 +305,18 @@ class Detector:
                 continue
             if prepared is None:
                 prepared = self.method.prepare(self.window_rad, sub, self.noise_v, summary, mask)
+            details = {}
             costs, ranges, azimuths, _ = self.method.fit(lib, self.window_rad, sub, mask=mask, types=wanted,
-                                                         prepared=prepared)
+                                                         prepared=prepared, details=details)
             per_type = np.minimum(per_type, costs)
             k = int(np.argmin(costs))
             if np.isfinite(costs[k]) and (best is None or costs[k] < best[0]):
-                best = (float(costs[k]), k, float(ranges[k]), float(azimuths[k]), variant)
+                best = (float(costs[k]), k, float(ranges[k]), float(azimuths[k]), variant, details[k], prepared)
         if best is None:
             return None
-        cost, k, r, az, variant = best
+        cost, k, r, az, variant, detail, prep = best
         rms = math.sqrt(cost / mask.size)        # fit costs are scaled to the whole window
-        return rms, k, r, az, variant, per_type
+        return rms, k, r, az, variant, per_type, (detail, prep)
 
     # -- corners: two touching walls ----------------------------------------------------------
     def _corners(self, angles_rad, scan_v, rets, singles, circular) -> list[RoomDetection]:
@@ -328,6 +344,15 @@ class Detector:
             post = a.posterior[0] * b.posterior[0]
             out.append(RoomDetection("corner", r, az, np.array([1.0 - post, post, 0.0, 0.0]), cov, None, 0.0))
         return out
+
+
+def near_limit(rms_v: float, limit_v: float) -> float:
+    """The factor on a detection's covariance for its fit's residual ``rms_v`` against the
+    residual limit: 1 / (1 - (rms / limit)^2). A fit at the limit is as good as undecided, so
+    its covariance grows without bound there and acceptance has no cliff: 4/3 at half the
+    limit, 6.5 at 0.92 of it (a fit that otherwise made the L-room's filter sure of a wrong
+    heading), capped at 1000."""
+    return 1.0 / max(1.0 - (rms_v / limit_v) ** 2, 1e-3)
 
 
 def _intersection(a: Detection, b: Detection):

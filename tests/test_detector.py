@@ -263,3 +263,16 @@ def test_workers_that_cannot_start_leave_the_detection_to_this_process():
     assert "did not start" in str(seen[0].message) and "ZeroDivisionError" in str(seen[0].message)
     assert got == list(range(len(got))) and counts == {"here": len(got), "workers": 0} and len(got) < 3000
     assert multiprocessing.active_children() == []
+
+
+def test_a_fit_near_the_residual_limit_is_trusted_less_and_less():
+    """The factor on a detection's covariance is 1 / (1 - (rms / limit)^2): 1 for a perfect
+    fit, 4/3 at half the limit, growing without bound towards it (capped at 1000)."""
+    from irmap.detector import near_limit
+
+    assert near_limit(0.0, 0.04) == 1.0
+    assert near_limit(0.02, 0.04) == pytest.approx(4.0 / 3.0)
+    assert near_limit(0.92 * 0.04, 0.04) == pytest.approx(1.0 / (1.0 - 0.92 ** 2))
+    assert near_limit(0.04, 0.04) == 1000.0
+    factors = [near_limit(f * 0.04, 0.04) for f in np.linspace(0.0, 0.999, 50)]
+    assert all(b > a for a, b in zip(factors, factors[1:]))
