@@ -196,3 +196,14 @@ def test_the_fit_covariance_predicts_the_spread_of_fits_to_noisy_scans(protocol_
     assert np.mean(est, axis=0)[0] == pytest.approx(0.5 * (r.range_m[j] + r.range_m[j + 1]), abs=2e-4)
     assert 0.7 < predicted[0, 0] / spread[0, 0] < 1.3
     assert 1.0 < predicted[1, 1] / spread[1, 1] < 4.0
+
+
+def test_the_shift_between_grid_points_is_the_parabolas_vertex_or_the_grid_point():
+    """A parabola through three costs puts the shift at its vertex; beside a shift that was
+    not tried (cost inf, too little overlap) it stays on the grid point instead of NaN."""
+    from irmap.classify.best import _refine
+
+    thetas = np.array([0.0, 0.1, 0.2, 0.3])
+    assert _refine(thetas, (thetas - 0.13) ** 2, 1) == pytest.approx(0.13)
+    assert _refine(thetas, np.array([np.inf, 1.0, 2.0, 3.0]), 1) == 0.1
+    assert _refine(thetas, np.array([5.0, 1.0, np.inf, 3.0]), 1) == 0.1

@@ -300,10 +300,11 @@ def _fit(o, w, oo, count, spans, bounds, refs, pairs, products=None):
 
 
 def _refine(thetas, cost, g):
-    """The shift between grid points: a parabola through the best pair's costs ``(g,)``."""
+    """The shift between grid points: a parabola through the best pair's costs ``(g,)``; the
+    grid point itself beside a shift not tried (cost inf)."""
     if 0 < g < thetas.size - 1:
         a, b, c = cost[g - 1], cost[g], cost[g + 1]
         den = a - 2 * b + c
-        if den > 0:
+        if den > 0 and math.isfinite(den):
             return float(thetas[g] + 0.5 * (a - c) / den * (thetas[1] - thetas[0]))
     return float(thetas[g])
