@@ -44,6 +44,7 @@ from .segmentation import Return, returns
 __all__ = ["Variant", "Detector", "variant_references", "RoomDetection", "detect_stream", "near_limit"]
 
 _SINGLE_TYPES = ("plane", "edge", "cylinder")
+_PLANE = TARGET_TYPES.index("plane")
 _GAP_SHRINK = 16.0        # leave-one-out variance over in-grid variance: (2 gaps / 1 gap)^2 squared
 
 
@@ -200,7 +201,7 @@ class Detector:
                 continue
             r = wall.range_m / c
             t = math.tan(difference(beta, wall.azimuth_rad))
-            wall_var = self.calibrations[self._variants[wall.variant]].range_var_m2[0]   # the references' for a plane
+            wall_var = self.calibrations[self._variants[wall.variant]].range_var_m2[_PLANE]   # the references'
             var_r = wall_var / c ** 2 + (r * t) ** 2 * self.cliff_bearing_var_rad2
             out.append(RoomDetection("edge", r, wrap(beta), np.array([0.05, 0.0, 0.9, 0.05]),
                                      np.diag([var_r, self.cliff_bearing_var_rad2]), wall.variant, 0.0))
@@ -254,14 +255,17 @@ class Detector:
         post = np.exp(_log_softmax(cal.beta * scores))
         kind = TARGET_TYPES[k]
         loo = np.diag([cal.range_var_m2[k], cal.azimuth_var_rad2[k]])
-        if kind == "plane":
-            # the fit's own covariance, plus the references' error between grid ranges:
-            # leaving one out doubles the range gap, and linear interpolation's error grows
-            # with the square of the gap, so a sixteenth of the leave-one-out variance
-            cov = self.method.covariance(self.libraries[variant], kind, *fit) + loo / _GAP_SHRINK
+        own = self.method.covariance(self.libraries[variant], kind, *fit) if kind == "plane" else None
+        if own is not None:
+            # the fit's own covariance, plus the references' error between grid ranges
+            # (range and azimuth alike): leaving one out doubles the range gap, and linear
+            # interpolation's error grows with the square of the gap, so a sixteenth of the
+            # leave-one-out variance
+            cov = own + loo / _GAP_SHRINK
         else:
             # the leave-one-out covariance: an edge fitted off its bisector is off by 1-4 cm
-            # and 1 deg with a residual that does not show it (docs/mapping.md)
+            # and 1 deg with a residual that does not show it (docs/mapping.md); and a wall
+            # whose mask is too small to tell range from azimuth
             cov = loo
         cov = cov * near_limit(rms, limit)
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
@@ -429,12 +433,16 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
         # the pool is made in a thread: its first worker waits for the server's imports (a
         # second or so), and this process detects meanwhile
         made: dict = {}
+        abandoned = threading.Event()            # given up on: a pool made after this ends at once
 
         def make_pool():
             try:
                 made["pool"] = ctx.Pool(workers, _start_worker, (str(path), angles_rad, circular))
             except Exception as exc:                     # reported below
                 made["error"] = f"{type(exc).__name__}: {exc}"
+                return
+            if abandoned.is_set():
+                made["pool"].terminate()
 
         maker = threading.Thread(target=make_pool, name="irmap-pool", daemon=True)
         maker.start()
@@ -469,6 +477,8 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
                     if why is not None or up:
                         starting = False
                     if why is not None:
+                        abandoned.set()
+                        pool = made.get("pool")
                         if pool is not None:
                             pool.terminate()
                         warnings.warn(f"the worker processes did not start ({why}); detecting in this process",
@@ -489,7 +499,8 @@ def detect_stream(detector: Detector, angles_rad: np.ndarray, circular: bool, sc
             while pending:
                 yield from results(*pending.popleft())
         finally:
-            maker.join()                     # the pool is made (or failed) before it is ended
+            abandoned.set()                  # a pool still being made ends when it is
+            maker.join(_START_S)
             pool = made.get("pool")
             if pool is not None:
                 pool.terminate()             # every result wanted is in; idle or starting workers go

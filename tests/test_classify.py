@@ -207,3 +207,23 @@ def test_the_shift_between_grid_points_is_the_parabolas_vertex_or_the_grid_point
     assert _refine(thetas, (thetas - 0.13) ** 2, 1) == pytest.approx(0.13)
     assert _refine(thetas, np.array([np.inf, 1.0, 2.0, 3.0]), 1) == 0.1
     assert _refine(thetas, np.array([5.0, 1.0, np.inf, 3.0]), 1) == 0.1
+
+
+def test_a_mask_too_small_to_tell_range_from_azimuth_has_no_fit_covariance(protocol_sets):
+    """One position of one sensor gives the model's derivatives in range and azimuth one
+    direction, and one a sensor no residual beyond the two parameters: either way the fit's
+    covariance is None (the detector then uses the references')."""
+    from irmap.classify.best import TemplateFit
+    from irmap.references import ReferenceLibrary
+
+    lib = ReferenceLibrary(protocol_sets["refs-dual"])
+    method = TemplateFit()
+    r = lib["plane"]
+    scan = r.scans[r.range_m.size // 2]
+    for sensors in (slice(0, 1), slice(None)):
+        mask = np.zeros(scan.shape, dtype=bool)
+        mask[sensors, scan.shape[1] // 2] = True
+        prepared = method.prepare(lib.angles_rad, scan, lib.noise_v, mask=mask)
+        details = {}
+        method.fit(lib, lib.angles_rad, scan, mask=mask, types=("plane",), prepared=prepared, details=details)
+        assert method.covariance(lib, "plane", details[0], prepared) is None

@@ -103,13 +103,17 @@ class TemplateFit:
                 details[k] = (int(pairs[j]), t, first + g)
         return costs, ranges, azimuths, saturated
 
-    def covariance(self, lib: ReferenceLibrary, kind: str, detail, prepared: "Prepared") -> np.ndarray:
+    def covariance(self, lib: ReferenceLibrary, kind: str, detail, prepared: "Prepared") -> np.ndarray | None:
         """The covariance (2, 2) of a fit's (range_m, azimuth_rad), from the fit itself: the
         least-squares estimate's sigma^2 (J^T J)^-1, with J the model's derivatives in range
         and azimuth over the compared positions and sigma^2 the residual's variance, inflated
         by the residual's correlation from one position to the next, rho, as (1 + rho) /
-        (1 - rho) (fewer independent samples than positions: a misfit is smooth, not white).
-        ``detail``: the type's entry of :meth:`fit`'s ``details``."""
+        (1 - rho) (fewer independent samples than positions: a misfit is smooth, not white);
+        None where J cannot tell range from azimuth, or fewer than three positions leave no
+        residual to speak of (a mask of a position or two). The
+        residual is the one at the nearest whole shift, which makes the azimuth's a little
+        conservative. ``detail``: the type's entry of :meth:`fit`'s ``details``; the mask
+        must be 0 or 1."""
         j, t, shift = detail
         r = lib[kind]
         a = r.scans[j]
@@ -128,6 +132,8 @@ class TemplateFit:
         rho = float((both * res[:, 1:] * res[:, :-1]).sum()) / den if den > 0 else 0.0
         rho = min(max(rho, 0.0), 0.999)
         info = np.array([[np.sum(w * jr * jr), np.sum(w * jr * ja)], [np.sum(w * jr * ja), np.sum(w * ja * ja)]])
+        if n < 3 or not np.all(np.isfinite(info)) or np.linalg.cond(info) > 1e12:
+            return None                        # too few positions for two parameters and a residual
         return var * (1.0 + rho) / (1.0 - rho) * np.linalg.inv(info)
 
     def _pairs(self, lib: ReferenceLibrary, kind: str, level: float, saturated: bool) -> np.ndarray:
