@@ -34,7 +34,7 @@ references:                             # what the detector knows: the room's su
     - {material: white_paint, edge_orientations_deg: [-40, -30, -20, -10, 10, 20, 30, 40]}
     - {material: wood, cylinder_radius_cm: 4.8}
     - {material: aluminium, cylinder_radius_cm: 2.5}
-  sigma_scale:                          # on the references' leave-one-out spread: room returns
+  sigma_scale:                          # on the detections' spread (a wall's fit, others' references): room returns
     plane: 2.0                          # (mixed surfaces, walls cut short) miss 2-4 times more
     corner: 3.0
     edge: 3.0

@@ -7,6 +7,7 @@ viewers must recompute.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -71,7 +72,8 @@ class Step:
     true_pose : (3,) when the truth is known (simulation), else None
     scan : the raw scan (table angles, intensities (n_sensors, p))
     detections : this scan's detections
-    landmarks : the whole map after the step (tentative landmarks too: see ``confirmed``)
+    landmarks : the whole map after the step (tentative landmarks too: see ``confirmed``);
+        None in a slim step, or one made without it (``Session.step(with_map=False)``)
     nis : normalised innovation squared of each of this step's associations
     nees : the pose's normalised estimation error squared when the truth is known, else None
     """
@@ -637,8 +639,9 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
     session = Session(cfg, detector)
     steps = []
     scans = ((item, item[1].intensity_v) for item in _scan_items(reader, cfg, log_path))
-    with one_blas_thread():
-        detected = detect_stream(detector, session.angles, cfg.scan.circular, scans, workers, counts=counts)
+    # the stream is closed at once if on_step raises: the workers end then, not with the traceback
+    detected = detect_stream(detector, session.angles, cfg.scan.circular, scans, workers, counts=counts)
+    with one_blas_thread(), contextlib.closing(detected):
         for step in _replayed(cfg, session, detected, with_map=on_step is not None):
             if steps:
                 steps[-1] = steps[-1].slim()
