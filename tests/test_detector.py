@@ -276,3 +276,41 @@ def test_a_fit_near_the_residual_limit_is_trusted_less_and_less():
     assert near_limit(0.04, 0.04) == 1000.0
     factors = [near_limit(f * 0.04, 0.04) for f in np.linspace(0.0, 0.999, 50)]
     assert all(b > a for a, b in zip(factors, factors[1:]))
+
+
+def test_workers_given_up_on_while_their_pool_is_made_do_not_linger(monkeypatch):
+    """When the workers are not up in time because their pool is slow to make, detect_stream
+    warns, detects every scan here, and the pool, once made, is ended at once rather than
+    left idle beside this process for the rest of the stream."""
+    import multiprocessing
+    import multiprocessing.context
+    import time
+    import warnings
+
+    import irmap.detector as detector_module
+
+    slow = multiprocessing.context.BaseContext.Pool
+
+    def slow_pool(self, *args, **kw):
+        time.sleep(1.0)
+        return slow(self, *args, **kw)
+
+    monkeypatch.setattr(multiprocessing.context.BaseContext, "Pool", slow_pool)
+    monkeypatch.setattr(detector_module, "_START_S", 0.2)
+    children = {}
+
+    def scans():
+        for i in range(400):                     # 4 s at 10 ms a scan
+            if i == 300:
+                children[i] = multiprocessing.active_children()
+            yield i, np.zeros((2, 50))
+
+    counts = {}
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        got = [item for item, _ in detector_module.detect_stream(_Unloadable(), np.zeros(50), True, scans(),
+                                                                  workers=2, counts=counts)]
+    assert len(seen) == 1 and "not up in" in str(seen[0].message)
+    assert got == list(range(400)) and counts == {"here": 400, "workers": 0}
+    assert children[300] == []
+    assert multiprocessing.active_children() == []
