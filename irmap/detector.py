@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -33,7 +34,7 @@ from irmap_robot.sensor import SensorConfig
 from irmap_robot.world import TARGET_TYPES, TargetSet
 
 from .classify.base import summarize
-from .classify.best import TemplateFit
+from .classify.best import FitDetail, Prepared, TemplateFit
 from .classify.calibration import Calibration, calibrate, _log_softmax
 from .dataset import ScanSet
 from .detection import UNDECIDED, Detection
@@ -105,6 +106,21 @@ def variant_references(sensor: SensorConfig, targets: TargetSet, protocol: Proto
         intensity[i], std[i] = r.intensity_v, r.intensity_std_v
     return dataclasses.replace(refs, intensity_v=intensity, intensity_std_v=std,
                                meta={**refs.meta, "edge_orientation_deg": math.degrees(variant.edge_orientation_rad)})
+
+
+class _Best(NamedTuple):
+    """A window's best fit over some variants: its residual RMS over the mask, type index,
+    range, azimuth in the window, variant, the per-type costs (4,) over the variants tried,
+    and what :meth:`TemplateFit.covariance` needs of it."""
+
+    rms_v: float
+    type_index: int
+    range_m: float
+    azimuth_rad: float
+    variant: Variant
+    per_type: np.ndarray
+    detail: FitDetail
+    prepared: Prepared
 
 
 class Detector:
@@ -229,22 +245,22 @@ class Detector:
         found = self._best(sub, mask, _SINGLE_TYPES, turned=False, summary=summary)
         peak = float(sub.max())
         limit = self.rms_v + self.rms_fraction * peak
-        if found is None or found[0] > limit:
+        if found is None or found.rms_v > limit:
             # no unturned reference explains it: an edge seen off its bisector?
             turned = self._best(sub, mask, ("edge",), turned=True, summary=summary)
-            if turned is not None and (found is None or turned[0] < found[0]):
-                found = turned[:5] + (np.minimum(turned[5], found[5]) if found is not None else turned[5],) + turned[6:]
-        if found is not None and found[0] > limit:
+            if turned is not None and (found is None or turned.rms_v < found.rms_v):
+                found = turned if found is None else turned._replace(per_type=np.minimum(turned.per_type, found.per_type))
+        if found is not None and found.rms_v > limit:
             # a wall cut short by its ends (a pillar's face) has cliffs no reference has:
             # fit a plane to its core alone, or to the return less its cliffs
             core = mask & (sub >= 0.8 * sub.max(axis=1, keepdims=True))
             for part in (core, self._without_cliffs(sub, mask)):
                 plane = None if part is None else self._best(sub, part, ("plane",), turned=False, summary=summary)
-                if plane is not None and plane[0] < found[0]:
+                if plane is not None and plane.rms_v < found.rms_v:
                     found = plane
         if found is None:
             return None
-        rms, k, range_m, az, variant, per_type, fit = found
+        rms, k, range_m, az, variant, per_type = found[:6]
         azimuth = wrap(centre + az)
         farthest = float(self.libraries[variant][TARGET_TYPES[k]].range_m.max())
         if rms > limit or peak < self.min_peak_v or range_m > farthest:
@@ -255,7 +271,7 @@ class Detector:
         post = np.exp(_log_softmax(cal.beta * scores))
         kind = TARGET_TYPES[k]
         loo = np.diag([cal.range_var_m2[k], cal.azimuth_var_rad2[k]])
-        own = self.method.covariance(self.libraries[variant], kind, *fit) if kind == "plane" else None
+        own = self.method.covariance(self.libraries[variant], kind, found.detail, found.prepared) if kind == "plane" else None
         if own is not None:
             # the fit's own covariance, plus the references' error between grid ranges
             # (range and azimuth alike): leaving one out doubles the range gap, and linear
@@ -295,11 +311,9 @@ class Detector:
                         out[k, hi - cut + 1:hi + 1] = False
         return out if found else None
 
-    def _best(self, sub, mask, types, turned: bool, summary):
-        """The best fit over the unturned variants (or the turned ones): (residual RMS over the
-        mask, type index, range, azimuth in the window, variant, per-type costs (4,), what
-        :meth:`TemplateFit.covariance` needs of the fit), or None. ``summary``: the window's
-        (:func:`~irmap.classify.base.summarize`)."""
+    def _best(self, sub, mask, types, turned: bool, summary) -> _Best | None:
+        """The best fit of ``types`` over the unturned variants (or the turned ones), or None.
+        ``summary``: the window's (:func:`~irmap.classify.base.summarize`)."""
         best, per_type, prepared = None, np.full(4, np.inf), None
         for variant, lib in self.libraries.items():
             if bool(variant.edge_orientation_rad) != turned:
@@ -320,7 +334,7 @@ class Detector:
             return None
         cost, k, r, az, variant, detail, prep = best
         rms = math.sqrt(cost / mask.size)        # fit costs are scaled to the whole window
-        return rms, k, r, az, variant, per_type, (detail, prep)
+        return _Best(rms, k, r, az, variant, per_type, detail, prep)
 
     # -- corners: two touching walls ----------------------------------------------------------
     def _corners(self, angles_rad, scan_v, rets, singles, circular) -> list[RoomDetection]:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,7 +26,7 @@ from ..detection import TARGET_TYPES, UNDECIDED
 from ..references import ReferenceLibrary
 from .base import Estimate, scan_centre
 
-__all__ = ["TemplateFit", "Prepared"]
+__all__ = ["TemplateFit", "Prepared", "FitDetail"]
 
 _RECENTRES = 6
 _MIN_OVERLAP = 0.5       # of the mask that a shift must keep inside the window to be tried
@@ -67,7 +68,7 @@ class TemplateFit:
         for a type not tried), its range and azimuth; and whether the scan is saturated.
         ``prepared``: :meth:`prepare`'s result for this scan and mask, when several libraries
         fit the same window; ``details``, when given, gets each type's best fit as
-        ``{type index: (pair j, blend t, shift in grid steps)}`` (for :meth:`covariance`)."""
+        ``{type index: FitDetail}`` (for :meth:`covariance`)."""
         pr = prepared or self.prepare(angles, scan, lib.noise_v, summary, mask)
         level, step, n_shift, shifts, p = pr.level_v, pr.step_rad, pr.n_shift, pr.shifts, scan.shape[-1]
         saturated = level >= lib.saturation_v - lib.saturation_tol_v
@@ -100,10 +101,10 @@ class TemplateFit:
             ranges[k] = r.range_m[pairs[j]] + t * (r.range_m[pairs[j] + 1] - r.range_m[pairs[j]])
             azimuths[k] = theta
             if details is not None:
-                details[k] = (int(pairs[j]), t, first + g)
+                details[k] = FitDetail(int(pairs[j]), t, first + g)
         return costs, ranges, azimuths, saturated
 
-    def covariance(self, lib: ReferenceLibrary, kind: str, detail, prepared: "Prepared") -> np.ndarray | None:
+    def covariance(self, lib: ReferenceLibrary, kind: str, detail: "FitDetail", prepared: "Prepared") -> np.ndarray | None:
         """The covariance (2, 2) of a fit's (range_m, azimuth_rad), from the fit itself: the
         least-squares estimate's sigma^2 (J^T J)^-1, with J the model's derivatives in range
         and azimuth over the compared positions and sigma^2 the residual's variance, inflated
@@ -167,6 +168,15 @@ def _lags(spectrum: np.ndarray, ref_spectra: np.ndarray, p: int) -> list[int]:
     corr = np.fft.irfft((spectrum[None] * ref_spectra).sum(axis=1), n, axis=-1)
     corr = np.concatenate([corr[:, -(p - 1):], corr[:, :p]], axis=1)
     return [int(i) - (p - 1) for i in np.argmax(corr, axis=1)]
+
+
+class FitDetail(NamedTuple):
+    """Where a type's best fit lies: the first reference j of its pair (j, j + 1), the blend
+    t between them, and the shift in whole grid steps."""
+
+    pair: int
+    blend: float
+    shift_steps: int
 
 
 @dataclass(frozen=True)
