@@ -46,7 +46,7 @@ __all__ = ["Variant", "Detector", "variant_references", "RoomDetection", "detect
 
 _SINGLE_TYPES = ("plane", "edge", "cylinder")
 _PLANE = TARGET_TYPES.index("plane")
-_GAP_SHRINK = 16.0        # leave-one-out variance over in-grid variance: (2 gaps / 1 gap)^2 squared
+_GAP_SHRINK = 16.0        # leave-one-out over in-grid variance: the gap doubled, error ~ gap^2, variance ~ gap^4
 
 
 @dataclass(frozen=True)
@@ -237,13 +237,13 @@ class Detector:
 
     def _fit(self, angles_rad, scan_v, ret: Return, circular) -> RoomDetection | None:
         sub, mask, centre = self._window(angles_rad, scan_v, ret, circular)
-        if float(sub.max()) < self.min_peak_v:
+        peak = float(sub.max())
+        if peak < self.min_peak_v:
             # too faint to localise, whatever fits it (a quarter of a room's returns): no fit
             return RoomDetection(UNDECIDED, math.nan, wrap(centre), np.full(4, 0.25), np.diag([np.inf, np.inf]),
-                                 None, 0.0, 0.0, float(sub.max()))
+                                 None, 0.0, 0.0, peak)
         summary = summarize(self.window_rad, sub, self.noise_v)       # one for every fit of the window
         found = self._best(sub, mask, _SINGLE_TYPES, turned=False, summary=summary)
-        peak = float(sub.max())
         limit = self.rms_v + self.rms_fraction * peak
         if found is None or found.rms_v > limit:
             # no unturned reference explains it: an edge seen off its bisector?
@@ -263,7 +263,7 @@ class Detector:
         rms, k, range_m, az, variant, per_type = found[:6]
         azimuth = wrap(centre + az)
         farthest = float(self.libraries[variant][TARGET_TYPES[k]].range_m.max())
-        if rms > limit or peak < self.min_peak_v or range_m > farthest:
+        if rms > limit or range_m > farthest:
             return RoomDetection(UNDECIDED, math.nan, azimuth, np.full(4, 0.25), np.diag([np.inf, np.inf]),
                                  variant.name, 0.0)
         cal = self.calibrations[variant]

@@ -125,17 +125,14 @@ class TemplateFit:
         w, o = sh.w[:, row, :], sh.o[:, row, :]                        # the scan read at this shift
         jr = d / (r.range_m[j + 1] - r.range_m[j])                     # d model / d range
         ja = -np.gradient(model, prepared.step_rad, axis=1)            # d model / d azimuth
-        res = w * (o - model)
         n = float(w.sum())
-        var = float((res * res).sum()) / max(n, 1.0)
-        both = w[:, 1:] * w[:, :-1]
-        den = float((res * res).sum())
-        rho = float((both * res[:, 1:] * res[:, :-1]).sum()) / den if den > 0 else 0.0
-        rho = min(max(rho, 0.0), 0.999)
         info = np.array([[np.sum(w * jr * jr), np.sum(w * jr * ja)], [np.sum(w * jr * ja), np.sum(w * ja * ja)]])
         if n < 3 or not np.all(np.isfinite(info)) or np.linalg.cond(info) > 1e12:
             return None                        # too few positions for two parameters and a residual
-        return var * (1.0 + rho) / (1.0 - rho) * np.linalg.inv(info)
+        res = w * (o - model)                  # zero off the mask, so neighbours outside it add nothing
+        ss = float((res * res).sum())
+        rho = min(max(float((res[:, 1:] * res[:, :-1]).sum()) / ss, 0.0), 0.999) if ss > 0 else 0.0
+        return ss / n * (1.0 + rho) / (1.0 - rho) * np.linalg.inv(info)
 
     def _pairs(self, lib: ReferenceLibrary, kind: str, level: float, saturated: bool) -> np.ndarray:
         """First indices j of the (j, j + 1) reference pairs worth fitting."""
@@ -247,9 +244,10 @@ class _Shifts:
                 if not self.runs:              # runs need no mask: bounds say where it lies
                     w.append(self.w[k, rows, c0:c1])
                 spans.append((k * self.p + c0, c1 - c0))
-                a = np.minimum(np.maximum(reach[0] - r, 0), self.p)
-                starts.append(k * self.p + a)
-                stops.append(k * self.p + np.maximum(np.minimum(reach[1] - r + 1, self.p), a))
+                if self.runs:
+                    a = np.minimum(np.maximum(reach[0] - r, 0), self.p)
+                    starts.append(k * self.p + a)
+                    stops.append(k * self.p + np.maximum(np.minimum(reach[1] - r + 1, self.p), a))
         o = np.concatenate(o, axis=1) if o else np.zeros((g, 0))
         w = np.concatenate(w, axis=1) if w else np.zeros((g, 0))
         bounds = np.array([starts, stops], dtype=int).reshape(2, len(starts), g) if self.runs else None
