@@ -18,9 +18,6 @@ import numpy as np
 from irmap_robot.config import default_config_path
 from irmap.session import load_session, run, session_metrics
 
-KEYS = ("recall", "precision", "type_accuracy", "point_rmse_cm", "single_point_rmse_cm", "wall_rho_mae_cm",
-        "single_wall_rho_mae_cm", "wall_phi_mae_deg", "final_pose_error_cm", "pose_nees_mean")
-
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -50,7 +47,7 @@ def main():
         print(json.dumps(rows, indent=1))
         return
     print(f"mode {args.mode}, seeds {seeds[0]}-{seeds[-1]}: means (worst)")
-    print(f"{'room':<15}{'recall':>14}{'precision':>10}{'types':>7}{'points cm':>16}{'wall rho cm':>16}"
+    print(f"{'room':<15}{'recall':>14}{'precision':>10}{'types':>7}{'points cm':>22}{'wall rho cm':>22}"
           f"{'phi deg':>8}{'final pose cm':>16}{'NEES':>7}{'lm NEES':>9}")
     for name, runs in rows.items():
         def mean(k):
@@ -59,12 +56,12 @@ def main():
 
         print(f"{name:<15}{mean('recall') * 100:>7.1f} ({min(r['recall'] for r in runs) * 100:>4.0f})"
               f"{mean('precision') * 100:>10.1f}{mean('type_accuracy') * 100:>7.1f}"
-              f"{mean('point_rmse_cm'):>7.2f} / {mean('single_point_rmse_cm'):.2f}"
-              f"{mean('wall_rho_mae_cm'):>8.2f} / {mean('single_wall_rho_mae_cm'):.2f}"
+              f"{mean('point_rmse_cm'):>6.2f} / {mean('single_point_rmse_cm'):.2f} / {mean('single_true_pose_point_rmse_cm'):.2f}"
+              f"{mean('wall_rho_mae_cm'):>6.2f} / {mean('single_wall_rho_mae_cm'):.2f} / {mean('single_true_pose_wall_rho_mae_cm'):.2f}"
               f"{mean('wall_phi_mae_deg'):>8.2f}"
               f"{mean('final_pose_error_cm'):>8.2f} ({max(r['final_pose_error_cm'] for r in runs):>5.2f})"
               f"{mean('pose_nees_mean'):>7.2f}{mean('landmark_nees_mean'):>9.2f}")
-    print("points and walls: fused / single scans")
+    print("points and walls: fused / single scans placed with the mapper's poses / with the true poses")
     from scipy.stats import chi2
 
     n = len(seeds)

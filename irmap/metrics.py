@@ -13,7 +13,8 @@
   landmarks / confirmed landmarks; type accuracy: matches of the right (fused) type.
 - Errors of matched landmarks: point RMS (cm), wall rho and phi mean absolute errors, the
   mean landmark NEES (2 dof: 2 expected); and the same errors for single detections, placed
-  with the true pose, for comparison with fusion.
+  with the poses the mapper had when they came (what fusion is to beat: the same pose
+  knowledge) and with the true poses (the detector's error alone).
 """
 
 from __future__ import annotations
@@ -93,10 +94,12 @@ def _fused_type(lm: LandmarkEstimate) -> str:
 
 
 def evaluate(landmarks: list[LandmarkEstimate], truth: Truth, reach: dict, final_pose=None, true_final_pose=None,
-             single: list | None = None) -> dict:
+             single: list | None = None, single_true_pose: list | None = None) -> dict:
     """The metrics of a map (confirmed landmarks). ``reach`` from :func:`in_reach`;
     ``single``: (type, world position (2,) or (rho, phi)) of single detections placed with
-    the true pose, for the single-scan errors."""
+    the poses the mapper had, for the single-scan errors (``single_*``) that the fused ones
+    are to beat; ``single_true_pose``: the same placed with the true poses, for the
+    detector's own error (``single_true_pose_*``)."""
     confirmed = [lm for lm in landmarks if lm.confirmed]
     matched: dict = {}
     tp, point_err, rho_err, phi_err, right_type, nees = 0, [], [], [], 0, []
@@ -147,22 +150,31 @@ def evaluate(landmarks: list[LandmarkEstimate], truth: Truth, reach: dict, final
     if final_pose is not None and true_final_pose is not None:
         out["final_pose_error_cm"] = float(np.hypot(*(np.asarray(final_pose[:2]) - true_final_pose[:2]))) * 100
         out["final_heading_error_deg"] = abs(math.degrees(wrap(final_pose[2] - true_final_pose[2])))
-    if single is not None:
-        sp, sr, sphi = [], [], []
-        for kind, value in single:
-            if kind == "plane":
-                e = min((wall_error(value[0], value[1], w) for w in truth.walls), key=lambda e: e[0] + e[1])
-                if e[0] <= _MATCH_M and e[1] <= _MATCH_PHI_RAD:
-                    sr.append(e[0])
-                    sphi.append(e[1])
-            elif kind in TARGET_TYPES:
-                e = min((float(np.hypot(*(value - p.position_m))) for p in truth.points), default=math.inf)
-                if e <= _MATCH_M:
-                    sp.append(e)
-        out["single_point_rmse_cm"] = _rms(sp) * 100
-        out["single_wall_rho_mae_cm"] = _mean(sr) * 100
-        out["single_wall_phi_mae_deg"] = math.degrees(_mean(sphi))
+    for prefix, placed in (("single", single), ("single_true_pose", single_true_pose)):
+        if placed is not None:
+            point, rho, phi = single_errors(placed, truth)
+            out[f"{prefix}_point_rmse_cm"] = point * 100
+            out[f"{prefix}_wall_rho_mae_cm"] = rho * 100
+            out[f"{prefix}_wall_phi_mae_deg"] = math.degrees(phi)
     return out
+
+
+def single_errors(single: list, truth: Truth) -> tuple[float, float, float]:
+    """The errors of single detections ``(type, world position (2,) or (rho, phi))`` matched
+    to the nearest true feature (as the map's landmarks are): points' RMS (m), walls' mean
+    rho (m) and phi (rad) errors."""
+    sp, sr, sphi = [], [], []
+    for kind, value in single:
+        if kind == "plane":
+            e = min((wall_error(value[0], value[1], w) for w in truth.walls), key=lambda e: e[0] + e[1])
+            if e[0] <= _MATCH_M and e[1] <= _MATCH_PHI_RAD:
+                sr.append(e[0])
+                sphi.append(e[1])
+        elif kind in TARGET_TYPES:
+            e = min((float(np.hypot(*(value - p.position_m))) for p in truth.points), default=math.inf)
+            if e <= _MATCH_M:
+                sp.append(e)
+    return _rms(sp), _mean(sr), _mean(sphi)
 
 
 def _rms(v) -> float:

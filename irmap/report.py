@@ -60,6 +60,9 @@ def summary(steps: list[Step], metrics: dict | None, seconds: float) -> str:
             f"  points RMS {metrics['point_rmse_cm']:.2f} cm (single scans {metrics['single_point_rmse_cm']:.2f} cm), "
             f"walls rho {metrics['wall_rho_mae_cm']:.2f} cm / phi {metrics['wall_phi_mae_deg']:.2f} deg "
             f"(single scans {metrics['single_wall_rho_mae_cm']:.2f} cm / {metrics['single_wall_phi_mae_deg']:.2f} deg)",
+            f"  single scans placed with the true poses: points {metrics['single_true_pose_point_rmse_cm']:.2f} cm, "
+            f"walls {metrics['single_true_pose_wall_rho_mae_cm']:.2f} cm / "
+            f"{metrics['single_true_pose_wall_phi_mae_deg']:.2f} deg",
         ]
         if "final_pose_error_cm" in metrics:
             nees = metrics.get("pose_nees_mean")

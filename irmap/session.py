@@ -76,6 +76,8 @@ class Step:
         None in a slim step, or one made without it (``Session.step(with_map=False)``)
     nis : normalised innovation squared of each of this step's associations
     nees : the pose's normalised estimation error squared when the truth is known, else None
+    prior_pose : (3,) the estimate this step's detections were placed with, before its update
+        (after the move); None where it is not known
     """
 
     index: int
@@ -89,6 +91,7 @@ class Step:
     landmarks: list[LandmarkEstimate] = field(default_factory=list)
     nis: list[float] = field(default_factory=list)
     nees: float | None = None
+    prior_pose: np.ndarray | None = None
 
     def slim(self) -> "Step":
         """This step without its scan and map (``None``): what a session keeps of the steps
@@ -459,7 +462,7 @@ class Session:
             nees = float(e @ np.linalg.solve(cov, e)) if np.linalg.det(cov) > 1e-30 else None
         step = Step(self.index, time_s, odometry, m.pose, m.pose_covariance,
                     None if true_pose is None else np.asarray(true_pose, float), scan, detections,
-                    landmarks, list(m.nis[n_nis:]), nees)
+                    landmarks, list(m.nis[n_nis:]), nees, pose_before)
         self.index += 1
         return step
 
@@ -522,23 +525,27 @@ def table_poses(cfg: SessionConfig, robot_poses) -> np.ndarray:
     return np.array([compose(p, (*cfg.table_offset_m, 0.0)) for p in robot_poses])
 
 
-def single_detections(cfg: SessionConfig, steps: list[Step]) -> list:
-    """Each detection placed with the true pose: (type, (rho, phi) or position (2,))."""
+def single_detections(cfg: SessionConfig, steps: list[Step], placed_with: str = "prior") -> list:
+    """Each detection on its own, as a map of one scan would hold it: (type, (rho, phi) or
+    position (2,)), placed with the pose the mapper had when it came (``"prior"``: the
+    estimate before its step's update, the same pose knowledge as the fused map's) or with
+    the ``"true"`` pose (the detector's error alone)."""
     from .measurement import wall_inverse
 
     out = []
     for s in steps:
-        if s.true_pose is None:
+        pose = s.true_pose if placed_with == "true" else s.prior_pose
+        if pose is None:
             continue
         for d in s.detections:
             if d.type not in TARGET_TYPES or not math.isfinite(d.range_m):
                 continue
             z = (d.range_m, d.azimuth_rad)
             if d.type == "plane":
-                out.append(("plane", wall_inverse(s.true_pose, z, cfg.table_offset_m)[0]))
+                out.append(("plane", wall_inverse(pose, z, cfg.table_offset_m)[0]))
             else:
                 extra = d.radius_m if d.type == "cylinder" else 0.0
-                out.append((d.type, point_inverse(s.true_pose, (z[0] + extra, z[1]), cfg.table_offset_m)[0]))
+                out.append((d.type, point_inverse(pose, (z[0] + extra, z[1]), cfg.table_offset_m)[0]))
     return out
 
 
@@ -557,7 +564,7 @@ def session_metrics(cfg: SessionConfig, detector: Detector, steps: list[Step]) -
     poses = table_poses(cfg, [s.true_pose for s in steps])
     ok = in_reach(cfg.truth, cfg.world, poses, reach, cfg.confirm_after)
     m = evaluate(steps[-1].landmarks, cfg.truth, ok, steps[-1].pose, steps[-1].true_pose,
-                 single_detections(cfg, steps))
+                 single_detections(cfg, steps), single_detections(cfg, steps, placed_with="true"))
     nees = [s.nees for s in steps if s.nees is not None]
     m["pose_nees_mean"] = float(np.mean(nees)) if nees else None
     nis = [v for s in steps for v in s.nis]

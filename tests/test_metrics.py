@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from irmap.mapper import LandmarkEstimate
-from irmap.metrics import evaluate, in_reach, wall_error
+from irmap.metrics import evaluate, in_reach, single_errors, wall_error
 from irmap.session import load_session
 from irmap.truth import TrueWall
 from irmap_robot.config import default_config_path
@@ -154,6 +154,21 @@ def test_errors_are_the_offsets_put_in(room):
     assert m["wall_rho_mae_cm"] == pytest.approx(2.0 / n_walls)
     assert m["wall_phi_mae_deg"] == pytest.approx(2.0 / n_walls)
     assert m["point_rmse_cm"] == pytest.approx(math.sqrt((5.0 ** 2 + 1.0 ** 2) / n_points))
+
+
+def test_single_detections_errors_are_the_offsets_put_in(room):
+    t = room.truth
+    w, p = t.walls[0], t.points[0]
+    single = [("plane", (w.rho_m + 0.01, w.phi_rad - math.radians(1.0))), ("plane", (w.rho_m - 0.03, w.phi_rad)),
+              (p.type, p.position_m + [0.0, 0.02]), (p.type, p.position_m),
+              ("edge", p.position_m + [1.0, 0.0])]                  # matches nothing: left out
+    point, rho, phi = single_errors(single, t)
+    assert point == pytest.approx(math.sqrt(0.02 ** 2 / 2))
+    assert rho == pytest.approx(0.02) and phi == pytest.approx(math.radians(0.5))
+    m = evaluate(perfect_map(t), t, everything(t), single=single, single_true_pose=single[:1])
+    assert m["single_point_rmse_cm"] == pytest.approx(100 * point) and m["single_wall_rho_mae_cm"] == pytest.approx(2.0)
+    assert m["single_true_pose_wall_rho_mae_cm"] == pytest.approx(1.0)
+    assert m["single_true_pose_point_rmse_cm"] == 0.0
 
 
 def test_a_landmark_beyond_the_match_distance_is_a_phantom_and_its_feature_missed(room):

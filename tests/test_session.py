@@ -292,6 +292,25 @@ def test_known_poses_recover_the_walls_seen(known, detector):
     assert any(np.hypot(*(lm.mean - [1.2, 0.8])) < 0.01 for lm in cylinders)     # the table leg passed
 
 
+def test_a_steps_prior_pose_is_the_previous_estimate_moved_by_the_odometry(live, known):
+    steps, _ = live
+    assert np.array_equal(steps[0].prior_pose, steps[0].pose)              # no move before the first scan
+    for a, b in zip(steps[:-1], steps[1:]):
+        assert np.allclose(b.prior_pose, compose(a.pose, b.odometry), atol=1e-12)
+    assert all(np.array_equal(s.prior_pose, s.true_pose) for s in known[1][1:])     # known mode: the pose given
+
+
+def test_single_scans_placed_with_the_true_poses_are_the_detectors_error_alone(cfg, live, known, detector):
+    """Placed with the mapper's own poses, single scans carry its drift as well (SLAM); with
+    known poses the two placements are the same."""
+    m = session_metrics(cfg, detector, live[0])
+    k = session_metrics(known[0], detector, known[1])
+    assert k["single_point_rmse_cm"] == pytest.approx(k["single_true_pose_point_rmse_cm"], abs=1e-9)
+    assert k["single_wall_rho_mae_cm"] == pytest.approx(k["single_true_pose_wall_rho_mae_cm"], abs=1e-9)
+    assert m["single_true_pose_wall_rho_mae_cm"] == pytest.approx(k["single_true_pose_wall_rho_mae_cm"], rel=1e-6)
+    assert m["single_wall_rho_mae_cm"] > m["single_true_pose_wall_rho_mae_cm"]
+
+
 def test_slam_keeps_the_pose_within_a_few_centimetres(cfg, live, detector):
     steps, _ = live
     m = session_metrics(cfg, detector, steps)
