@@ -158,6 +158,15 @@ class Detector:
         self.sigma_scale = {t: 1.0 for t in TARGET_TYPES} | dict(sigma_scale or {})
         self.cliff_fraction = 0.15               # a wall's end is a cliff if 4 deg inside it reads this much of its peak
         self.cliff_bearing_var_rad2 = math.radians(0.5) ** 2
+        # a face cut short: between two cliffs less than narrow_face_rad apart (narrower than
+        # the beam: the room's 40 cm pillar face from 70 cm, not from 38), or with the normal
+        # within cut_short_margin_rad of a cliff or beyond it. No reference has it: its fit's
+        # bearing is pulled towards the visible part, and a narrow face's range is long (the
+        # beam's light off the face is missing). Noise-free, from 70 cm: up to 2.4 deg and 0.8 cm
+        self.cut_short_margin_rad = math.radians(10.0)
+        self.narrow_face_rad = math.radians(45.0)
+        self.cut_short_azimuth_var_rad2 = math.radians(1.5) ** 2
+        self.narrow_face_range_var_m2 = 0.005 ** 2
         self._variants = {v.name: v for v in libraries}
 
     def detect(self, angles_rad: np.ndarray, scan_v: np.ndarray, circular: bool) -> list[RoomDetection]:
@@ -168,21 +177,42 @@ class Detector:
         step = float(angles_rad[1] - angles_rad[0])
         rets = returns(scan_v, step, self.floor_v, self.prominence_v, self.max_parallax_rad, circular)
         singles = [self._fit(angles_rad, scan_v, r, circular) for r in rets]
+        ends = []
+        for k, (r, d) in enumerate(zip(rets, singles)):
+            if d is not None and d.type == "plane":
+                found = self._cliff_edges(angles_rad, scan_v, r, d, circular)
+                ends += [edge for _, _, edge in found]
+                if found:
+                    singles[k] = self._cut_short(d, found)
         out = [d for d in singles if d is not None]
         out += self._corners(angles_rad, scan_v, rets, singles, circular)
-        for r, d in zip(rets, singles):
-            if d is not None and d.type == "plane":
-                out += self._cliff_edges(angles_rad, scan_v, r, d, circular)
+        out += ends
         return [dataclasses.replace(d, covariance=d.covariance * self.sigma_scale[d.type] ** 2)
                 if d.type in self.sigma_scale else d for d in out]
 
     # -- edges: where a wall stops short -------------------------------------------------------
-    def _cliff_edges(self, angles_rad, scan_v, ret: Return, wall: RoomDetection, circular) -> list[RoomDetection]:
+    def _cut_short(self, wall: RoomDetection, cliffs: list) -> RoomDetection:
+        """``wall`` with the covariance of a face cut short, when its ``cliffs`` (as
+        :meth:`_cliff_edges` gives them) make it one (see ``cut_short_margin_rad``)."""
+        bearing = {inward: b for inward, b, _ in cliffs}
+        narrow = len(bearing) == 2 and difference(bearing[-1], bearing[1]) < self.narrow_face_rad
+        off = any(inward * difference(wall.azimuth_rad, b) < self.cut_short_margin_rad for inward, b in bearing.items())
+        if not (narrow or off):
+            return wall
+        cov = wall.covariance.copy()
+        cov[1, 1] = max(cov[1, 1], self.cut_short_azimuth_var_rad2)
+        if narrow:
+            cov[0, 0] = max(cov[0, 0], self.narrow_face_range_var_m2)
+        return dataclasses.replace(wall, covariance=cov)
+
+    def _cliff_edges(self, angles_rad, scan_v, ret: Return, wall: RoomDetection, circular) -> list:
         """A wall whose return falls off a cliff into nothing ends there in a convex edge (a
         pillar's face, a wall's outside corner). Each sensor's beam crosses the end where its
         reading drops to half the level just inside; the pair's mean of those angles is the
         edge's bearing from the table's axis (their parallax cancels), and the wall's line at
-        that bearing its range."""
+        that bearing its range. Returns (inward, bearing_rad, edge detection) for each end
+        found: inward is +1 at the end of lower table angles (the face lies above the
+        bearing), -1 at the other."""
         p = scan_v.shape[1]
         step = float(angles_rad[1] - angles_rad[0])
         n_in = max(2, int(round(math.radians(4.0) / step)))
@@ -219,8 +249,8 @@ class Detector:
             t = math.tan(difference(beta, wall.azimuth_rad))
             wall_var = self.calibrations[self._variants[wall.variant]].range_var_m2[_PLANE]   # the references'
             var_r = wall_var / c ** 2 + (r * t) ** 2 * self.cliff_bearing_var_rad2
-            out.append(RoomDetection("edge", r, wrap(beta), np.array([0.05, 0.0, 0.9, 0.05]),
-                                     np.diag([var_r, self.cliff_bearing_var_rad2]), wall.variant, 0.0))
+            out.append((inward, beta, RoomDetection("edge", r, wrap(beta), np.array([0.05, 0.0, 0.9, 0.05]),
+                                                     np.diag([var_r, self.cliff_bearing_var_rad2]), wall.variant, 0.0)))
         return out
 
     # -- one return ---------------------------------------------------------------------
@@ -250,14 +280,27 @@ class Detector:
             turned = self._best(sub, mask, ("edge",), turned=True, summary=summary)
             if turned is not None and (found is None or turned.rms_v < found.rms_v):
                 found = turned if found is None else turned._replace(per_type=np.minimum(turned.per_type, found.per_type))
-        if found is not None and found.rms_v > limit:
-            # a wall cut short by its ends (a pillar's face) has cliffs no reference has:
-            # fit a plane to its core alone, or to the return less its cliffs
-            core = mask & (sub >= 0.8 * sub.max(axis=1, keepdims=True))
-            for part in (core, self._without_cliffs(sub, mask)):
-                plane = None if part is None else self._best(sub, part, ("plane",), turned=False, summary=summary)
-                if plane is not None and plane.rms_v < found.rms_v:
-                    found = plane
+        if found is not None and (found.rms_v > limit or found.type_index == _PLANE):
+            # a wall cut short by its ends (a pillar's face) has cliffs no reference has; the
+            # references hold where the beam is all on the wall, away from its cliffs. A
+            # wall's fit with the cliffs in it is pulled towards the visible part (1.2 deg
+            # for the room's pillar face seen whole from 70 cm): its fit away from them counts
+            if found.rms_v > limit:
+                # nothing fits the return: a plane fitted to its core alone, or away from its
+                # ends (a cliff, or a valley where a neighbour's light is mixed in)
+                core = mask & (sub >= 0.8 * sub.max(axis=1, keepdims=True))
+                away, _ = self._without_cliffs(sub, mask)
+                for part in (core, away):
+                    plane = None if part is None else self._best(sub, part, ("plane",), turned=False, summary=summary)
+                    if plane is not None and plane.rms_v < found.rms_v:
+                        found = plane
+            else:
+                # a wall that fits: away from its ends, cliffs and valleys (where a
+                # neighbour's light is mixed in) alike
+                away, _ = self._without_cliffs(sub, mask)
+                plane = None if away is None else self._best(sub, away, ("plane",), turned=False, summary=summary)
+                if plane is not None:
+                    found = plane._replace(per_type=found.per_type)      # the types as the whole return has them
         if found is None:
             return None
         rms, k, range_m, az, variant, per_type = found[:6]
@@ -287,29 +330,34 @@ class Detector:
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
                              variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
 
-    def _without_cliffs(self, sub, mask, cut_deg: float = 15.0):
+    def _without_cliffs(self, sub, mask, valleys=None, cut_deg: float = 15.0):
         """``mask (s, w)`` less, at each end where the reading falls off a cliff into nothing,
-        the last ``cut_deg`` (where the beam and its tails still reach past the end); None
-        without cliffs."""
+        the last ``cut_deg`` (where the beam and its tails still reach past the end), or None
+        without cliffs or where too little would be left; and whether there are cliffs.
+        ``valleys``: per sensor, whether its (low, high) end is a valley shared with a
+        neighbour, which is then no cliff (by default a valley's end counts as one)."""
         step = float(self.window_rad[1] - self.window_rad[0])
         n_in = max(2, int(round(math.radians(4.0) / step)))
         cut = max(3, int(round(math.radians(cut_deg) / step)))
         out = mask.copy()
-        found = False
+        found, short = False, False
         for k in range(mask.shape[0]):
             on = np.nonzero(mask[k])[0]
-            if on.size < 3 * cut:
-                return None
+            if on.size <= 2 * n_in:
+                return None, False
+            short |= on.size < 3 * cut
             lo, hi = int(on[0]), int(on[-1])
             peak = float(sub[k].max())
-            for end, inward in ((lo, 1), (hi, -1)):
+            for side, (end, inward) in enumerate(((lo, 1), (hi, -1))):
+                if valleys is not None and valleys[k][side]:
+                    continue
                 if sub[k, end + inward * n_in] >= self.cliff_fraction * peak:
                     found = True
                     if inward > 0:
                         out[k, lo:lo + cut] = False
                     else:
                         out[k, hi - cut + 1:hi + 1] = False
-        return out if found else None
+        return (out if found and not short else None), found
 
     def _best(self, sub, mask, types, turned: bool, summary) -> _Best | None:
         """The best fit of ``types`` over the unturned variants (or the turned ones), or None.

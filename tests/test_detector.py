@@ -1,5 +1,5 @@
 """The room detector on small simulated scenes: a wall, cylinders of two variants, a corner
-seen from inside, a pillar's face with its two cliff edges, an edge seen off its bisector,
+seen from inside, a pillar's face with its two cliff edges, a face cut short, an edge seen off its bisector,
 nothing in range, and the covariance scaling (sigma_scale).
 
 Every scene is scanned a full turn on configs/room.yaml's table angles (1200 positions,
@@ -115,7 +115,7 @@ def test_a_room_corner_gives_two_planes_and_a_corner_at_the_vertex(cfg, det, hea
     assert len(found) == 3 and len(planes) == 2 and len(corners) == 1
     for p in planes:
         assert p.range_m == pytest.approx(0.35, abs=0.003)
-    normals = sorted(math.degrees(difference(p.azimuth_rad + pose[2], 0.0)) % 360 for p in planes)
+    normals = sorted(math.degrees(difference(p.azimuth_rad + pose[2], 0.0)) for p in planes)    # in (-180, 180]
     assert normals == pytest.approx([0.0, 90.0], abs=0.3)
     c = corners[0]
     assert np.hypot(*(world_point(pose, c) - vertex)) < 0.01
@@ -152,6 +152,33 @@ def test_the_pillars_face_is_a_plane_and_its_ends_are_edges(cfg, det, seed):
     for e in edges:
         assert e.variant == "white_paint/r4.8cm" and e.confidence == pytest.approx(0.9)
         assert e.covariance[0, 0] > faces[0].covariance[0, 0]    # the bearing's error adds to the range's
+
+
+@pytest.mark.parametrize("y_m,seed", [(1.26, None), (1.40, None), (1.30, 3)])
+def test_a_face_narrower_than_the_beam_gives_a_loose_bearing_and_range(cfg, det, y_m, seed):
+    """The pillar's face x = 290 cm (y = 120..160 cm) seen from 70 cm, as on the room's first
+    leg: 32 deg wide, narrower than the beam, so no reference fits it and its fit is off by
+    up to 2.4 deg and 0.8 cm. Its covariance says so (times the plane's sigma_scale)."""
+    found = detect(cfg, det, cfg.world, (3.60, y_m, math.pi / 2), seed)
+    faces = [d for d in of_type(found, "plane") if abs(math.degrees(difference(d.azimuth_rad, math.pi / 2))) < 10]
+    assert len(faces) == 1
+    f, scale = faces[0], det.sigma_scale["plane"]
+    assert f.range_m == pytest.approx(0.70, abs=0.01)
+    assert math.sqrt(f.covariance[1, 1]) >= math.radians(1.5) * scale - 1e-12
+    assert math.sqrt(f.covariance[0, 0]) >= 0.005 * scale - 1e-12
+
+
+@pytest.mark.parametrize("y_m", [1.20, 1.40])
+def test_a_face_wider_than_the_beam_keeps_its_bearing_unless_its_normal_nears_an_end(cfg, det, y_m):
+    """The same face from 38 cm (55 deg wide): its bearing is right to a tenth of a degree,
+    and tight, except with the normal at the face's end (y = 120 cm)."""
+    found = detect(cfg, det, cfg.world, (3.28, y_m, math.pi / 2))
+    faces = [d for d in of_type(found, "plane") if abs(math.degrees(difference(d.azimuth_rad, math.pi / 2))) < 10]
+    assert len(faces) == 1
+    assert faces[0].range_m == pytest.approx(0.38, abs=0.002)
+    assert abs(math.degrees(difference(faces[0].azimuth_rad, math.pi / 2))) < 0.1
+    sd_deg = math.degrees(math.sqrt(faces[0].covariance[1, 1]))
+    assert sd_deg >= 1.5 * det.sigma_scale["plane"] - 1e-9 if y_m == 1.20 else sd_deg < 0.2
 
 
 # -- the turned edge references -----------------------------------------------------------
