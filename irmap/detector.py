@@ -159,6 +159,12 @@ class Detector:
         self.cliff_fraction = 0.15               # a wall's end is a cliff if 4 deg inside it reads this much of its peak
         self.cliff_bearing_var_rad2 = math.radians(0.5) ** 2
         self._variants = {v.name: v for v in libraries}
+        self.narrow_top_fraction = 0.5          # a pole's hump is fitted where it reads half its peak or more
+        self.narrow_rms_factor = 2.5            # ... to this many times the ordinary limit (its background's shape)
+        self._widest_top = {v: int(_top(lib["cylinder"].scans.reshape(-1, lib["cylinder"].scans.shape[-1]),
+                                        lib["cylinder"].scans.reshape(-1, lib["cylinder"].scans.shape[-1]) > 0,
+                                        self.narrow_top_fraction).sum(axis=1).max())
+                            for v, lib in libraries.items() if "cylinder" in v.types}
 
     def detect(self, angles_rad: np.ndarray, scan_v: np.ndarray, circular: bool) -> list[RoomDetection]:
         """Detections of one scan ``(s, p)`` on the evenly spaced table angles ``(p,)``."""
@@ -258,6 +264,11 @@ class Detector:
                 plane = None if part is None else self._best(sub, part, ("plane",), turned=False, summary=summary)
                 if plane is not None and plane.rms_v < found.rms_v:
                     found = plane
+        if found is None or found.rms_v > limit:
+            # a thin pole standing in front of a wall: its narrow hump on the wall's broad one
+            narrow = self._narrow_on_background(sub, mask, centre, limit)
+            if narrow is not None:
+                return narrow
         if found is None:
             return None
         rms, k, range_m, az, variant, per_type = found[:6]
@@ -286,6 +297,46 @@ class Detector:
         cov = cov * near_limit(rms, limit)
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
                              variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
+
+    def _narrow_on_background(self, sub, mask, centre_rad, limit_v) -> RoomDetection | None:
+        """A cylinder's narrow hump standing on a broader one (a pipe in front of a wall), or None.
+
+        Fitted where it stands out: on each sensor's top (the run of positions about its
+        maximum reading at least ``narrow_top_fraction`` of it, :func:`_top`), each variant's
+        cylinder references plus a constant per sensor, the background under the top
+        (:func:`_fit_on_baseline`). The pipe shadows the wall behind it, so the background
+        is not the wall's own reading there and a constant misses its shape: the residual
+        is held to ``narrow_rms_factor`` times the ordinary limit, and the covariance, the
+        references' leave-one-out one, grows as the residual nears that (:func:`near_limit`).
+        A fit in the last half range step of the references is pinned at their end (a pole
+        beyond reach, or a background that flattens the hump): none. A top half as wide again
+        as the widest of a variant's references is not one of its poles."""
+        top = _top(sub, mask, self.narrow_top_fraction)
+        width = int(top.sum(axis=1).max())
+        best = None
+        for variant, lib in self.libraries.items():
+            if "cylinder" not in variant.types:
+                continue
+            refs = lib["cylinder"]
+            if width > 1.5 * self._widest_top[variant]:
+                continue                                    # a broader hump than this variant's poles make
+            fit = _fit_on_baseline(self.window_rad, sub, top, refs.scans, refs.range_m, lib.saturation_v,
+                                   lib.saturation_tol_v)
+            if fit is not None and (best is None or fit[0] < best[0][0]):
+                best = (fit, variant, refs)
+        if best is None:
+            return None
+        (rms, range_m, az, _), variant, refs = best
+        k = TARGET_TYPES.index("cylinder")
+        limit = self.narrow_rms_factor * limit_v
+        step_m = float(np.min(np.diff(refs.range_m)))
+        if rms > limit or range_m > float(refs.range_m.max()) - 0.5 * step_m:
+            return None
+        cal = self.calibrations[variant]
+        cov = np.diag([cal.range_var_m2[k], cal.azimuth_var_rad2[k]]) * near_limit(rms, limit)
+        post = np.array([0.05, 0.0, 0.05, 0.9])             # cylinder alone was tried
+        return RoomDetection("cylinder", range_m, wrap(centre_rad + az), post, cov, variant.name,
+                             variant.cylinder_radius_m, rms, float(sub.max()))
 
     def _without_cliffs(self, sub, mask, cut_deg: float = 15.0):
         """``mask (s, w)`` less, at each end where the reading falls off a cliff into nothing,
@@ -362,6 +413,80 @@ class Detector:
             post = a.posterior[0] * b.posterior[0]
             out.append(RoomDetection("corner", r, az, np.array([1.0 - post, post, 0.0, 0.0]), cov, None, 0.0))
         return out
+
+
+def _top(scan_v: np.ndarray, mask: np.ndarray, fraction: float) -> np.ndarray:
+    """The top of each sensor's hump in ``scan_v (s, w)`` under ``mask (s, w)``: the run of
+    masked positions about the sensor's maximum that read at least ``fraction`` of it, as a
+    mask (s, w)."""
+    out = np.zeros_like(mask, dtype=bool)
+    for k in range(scan_v.shape[0]):
+        v = np.where(mask[k], scan_v[k], 0.0)
+        if not mask[k].any():
+            continue
+        i = int(np.argmax(v))
+        low = np.nonzero(~mask[k] | (v < fraction * v[i]))[0]
+        lo = int(low[low < i].max()) + 1 if np.any(low < i) else 0
+        hi = int(low[low > i].min()) if np.any(low > i) else v.size
+        out[k, lo:hi] = True
+    return out
+
+
+def _fit_on_baseline(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarray, refs_v: np.ndarray,
+                     range_m: np.ndarray, saturation_v: float, saturation_tol_v: float,
+                     search_rad: float = math.radians(3.0), substeps: int = 4):
+    """The best fit of one type's references ``refs_v (n, s, w)`` at ``range_m (n,)``, blended
+    between neighbours as :class:`~irmap.classify.best.TemplateFit` does, plus a constant
+    b >= 0 per sensor, to ``scan_v (s, w)`` on ``mask (s, w)`` (both on the window
+    ``window_rad (w,)``, evenly spaced); the sum is clipped at ``saturation_v``. Shifts are
+    tried every ``1 / substeps`` of a grid step within ``search_rad`` of where the maxima
+    line up.
+
+    Returns (rms_v over the mask, range_m, azimuth_rad in the window, baseline_v (s,)), or
+    None for a mask of fewer than three positions. The blend and the baselines are solved by
+    least squares on the unsaturated positions, the residual taken on all of them with the
+    clipped model."""
+    if mask.sum() < 3:
+        return None
+    cols = np.nonzero(mask.any(axis=0))[0]                          # only the masked columns count
+    on = mask[:, cols].astype(float)                                # (s, c)
+    obs = scan_v[:, cols]
+    unsat = on * (obs < saturation_v - saturation_tol_v)
+    n, s, w = refs_v.shape
+    step = float(window_rad[1] - window_rad[0])
+    live = [k for k in range(s) if mask[k].any()]
+    middle = refs_v[n // 2]
+    lag = np.mean([np.argmax(np.where(mask[k], scan_v[k], -np.inf)) - np.argmax(middle[k]) for k in live])
+    shifts = lag + np.arange(-search_rad / step, search_rad / step + 1e-9, 1.0 / substeps)        # (g,) steps
+    # the references read at column - shift, by linear interpolation (zero off the window): (n, s, g, c)
+    x = cols[None, :] - shifts[:, None]
+    i = np.floor(x).astype(int)
+    f = x - i
+    padded = np.concatenate([np.zeros((n, s, 1)), refs_v, np.zeros((n, s, 1))], axis=-1)
+    lo, hi = np.clip(i + 1, 0, w + 1), np.clip(i + 2, 0, w + 1)
+    shifted = padded[..., lo] * (1.0 - f) + padded[..., hi] * f
+    a, d = shifted[:-1], shifted[1:] - shifted[:-1]                 # pairs (n - 1, s, g, c)
+    u = unsat[None, :, None, :]
+    r = obs[None, :, None, :] - a
+    # normal equations of (t, b_0 .. b_s-1) for every pair and shift: (n - 1, g, 1 + s, 1 + s)
+    lhs = np.zeros((n - 1, shifts.size, 1 + s, 1 + s))
+    rhs = np.zeros((n - 1, shifts.size, 1 + s))
+    lhs[..., 0, 0] = (u * d * d).sum(axis=(1, 3))
+    rhs[..., 0] = (u * d * r).sum(axis=(1, 3))
+    for k in range(s):
+        lhs[..., 0, 1 + k] = lhs[..., 1 + k, 0] = (u[:, k] * d[:, k]).sum(axis=-1)
+        lhs[..., 1 + k, 1 + k] = max(float(unsat[k].sum()), 1.0)
+        rhs[..., 1 + k] = (u[:, k] * r[:, k]).sum(axis=-1)
+    t = np.clip(np.linalg.solve(lhs + 1e-9 * np.eye(1 + s), rhs[..., None])[..., 0, 0], 0.0, 1.0)   # (n - 1, g)
+    model = a + t[:, None, :, None] * d
+    b = np.maximum((u * (obs[None, :, None, :] - model)).sum(axis=-1) / np.maximum(unsat.sum(axis=-1), 1.0)[None, :, None],
+                   0.0)                                             # (n - 1, s, g)
+    model = np.minimum(model + b[..., None], saturation_v)
+    cost = (on[None, :, None, :] * (obs[None, :, None, :] - model) ** 2).sum(axis=(1, 3))          # (n - 1, g)
+    j, g = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    t_jg = float(t[j, g])
+    return (math.sqrt(float(cost[j, g]) / on.sum()), float(range_m[j] + t_jg * (range_m[j + 1] - range_m[j])),
+            float(shifts[g] * step), b[j, :, g])
 
 
 def near_limit(rms_v: float, limit_v: float) -> float:
