@@ -439,8 +439,8 @@ def _fit_on_baseline(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarra
     between neighbours as :class:`~irmap.classify.best.TemplateFit` does, plus a constant
     b >= 0 per sensor, to ``scan_v (s, w)`` on ``mask (s, w)`` (both on the window
     ``window_rad (w,)``, evenly spaced); the sum is clipped at ``saturation_v``. Shifts are
-    tried every ``1 / substeps`` of a grid step within ``search_rad`` of where the maxima
-    line up.
+    tried every grid step within ``search_rad`` of where the maxima line up, then every
+    ``1 / substeps`` of a step about the best.
 
     Returns (rms_v over the mask, range_m, azimuth_rad in the window, baseline_v (s,)), or
     None for a mask of fewer than three positions. The blend and the baselines are solved by
@@ -454,38 +454,44 @@ def _fit_on_baseline(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarra
     unsat = on * (obs < saturation_v - saturation_tol_v)
     n, s, w = refs_v.shape
     step = float(window_rad[1] - window_rad[0])
-    live = [k for k in range(s) if mask[k].any()]
-    middle = refs_v[n // 2]
-    lag = np.mean([np.argmax(np.where(mask[k], scan_v[k], -np.inf)) - np.argmax(middle[k]) for k in live])
-    shifts = lag + np.arange(-search_rad / step, search_rad / step + 1e-9, 1.0 / substeps)        # (g,) steps
-    # the references read at column - shift, by linear interpolation (zero off the window): (n, s, g, c)
-    x = cols[None, :] - shifts[:, None]
-    i = np.floor(x).astype(int)
-    f = x - i
     padded = np.concatenate([np.zeros((n, s, 1)), refs_v, np.zeros((n, s, 1))], axis=-1)
-    lo, hi = np.clip(i + 1, 0, w + 1), np.clip(i + 2, 0, w + 1)
-    shifted = padded[..., lo] * (1.0 - f) + padded[..., hi] * f
-    a, d = shifted[:-1], shifted[1:] - shifted[:-1]                 # pairs (n - 1, s, g, c)
-    u = unsat[None, :, None, :]
-    r = obs[None, :, None, :] - a
-    # normal equations of (t, b_0 .. b_s-1) for every pair and shift: (n - 1, g, 1 + s, 1 + s)
-    lhs = np.zeros((n - 1, shifts.size, 1 + s, 1 + s))
-    rhs = np.zeros((n - 1, shifts.size, 1 + s))
-    lhs[..., 0, 0] = (u * d * d).sum(axis=(1, 3))
-    rhs[..., 0] = (u * d * r).sum(axis=(1, 3))
-    for k in range(s):
-        lhs[..., 0, 1 + k] = lhs[..., 1 + k, 0] = (u[:, k] * d[:, k]).sum(axis=-1)
-        lhs[..., 1 + k, 1 + k] = max(float(unsat[k].sum()), 1.0)
-        rhs[..., 1 + k] = (u[:, k] * r[:, k]).sum(axis=-1)
-    t = np.clip(np.linalg.solve(lhs + 1e-9 * np.eye(1 + s), rhs[..., None])[..., 0, 0], 0.0, 1.0)   # (n - 1, g)
-    model = a + t[:, None, :, None] * d
-    b = np.maximum((u * (obs[None, :, None, :] - model)).sum(axis=-1) / np.maximum(unsat.sum(axis=-1), 1.0)[None, :, None],
-                   0.0)                                             # (n - 1, s, g)
-    model = np.minimum(model + b[..., None], saturation_v)
-    cost = (on[None, :, None, :] * (obs[None, :, None, :] - model) ** 2).sum(axis=(1, 3))          # (n - 1, g)
+
+    def fits(shifts):
+        """Per pair and shift (n - 1, g): the cost, the blend, and the baselines (n - 1, s, g)."""
+        # the references read at column - shift, by linear interpolation (zero off the window)
+        x = cols[None, :] - shifts[:, None]
+        i = np.floor(x).astype(int)
+        f = x - i
+        shifted = padded[..., np.clip(i + 1, 0, w + 1)] * (1.0 - f) + padded[..., np.clip(i + 2, 0, w + 1)] * f
+        a, d = shifted[:-1], shifted[1:] - shifted[:-1]             # pairs (n - 1, s, g, c)
+        u = unsat[None, :, None, :]
+        r = obs[None, :, None, :] - a
+        # normal equations of (t, b_0 .. b_s-1) for every pair and shift: (n - 1, g, 1 + s, 1 + s)
+        lhs = np.zeros((n - 1, shifts.size, 1 + s, 1 + s))
+        rhs = np.zeros((n - 1, shifts.size, 1 + s))
+        lhs[..., 0, 0] = (u * d * d).sum(axis=(1, 3))
+        rhs[..., 0] = (u * d * r).sum(axis=(1, 3))
+        for k in range(s):
+            lhs[..., 0, 1 + k] = lhs[..., 1 + k, 0] = (u[:, k] * d[:, k]).sum(axis=-1)
+            lhs[..., 1 + k, 1 + k] = max(float(unsat[k].sum()), 1.0)
+            rhs[..., 1 + k] = (u[:, k] * r[:, k]).sum(axis=-1)
+        t = np.clip(np.linalg.solve(lhs + 1e-9 * np.eye(1 + s), rhs[..., None])[..., 0, 0], 0.0, 1.0)
+        model = a + t[:, None, :, None] * d
+        b = np.maximum((u * (obs[None, :, None, :] - model)).sum(axis=-1)
+                       / np.maximum(unsat.sum(axis=-1), 1.0)[None, :, None], 0.0)
+        model = np.minimum(model + b[..., None], saturation_v)
+        return (on[None, :, None, :] * (obs[None, :, None, :] - model) ** 2).sum(axis=(1, 3)), t, b
+
+    live = [k for k in range(s) if mask[k].any()]
+    lag = np.mean([np.argmax(np.where(mask[k], scan_v[k], -np.inf)) - np.argmax(refs_v[n // 2, k]) for k in live])
+    reach = math.ceil(search_rad / step)
+    coarse = lag + np.arange(-reach, reach + 1.0)                   # in grid steps
+    cost, _, _ = fits(coarse)
+    shifts = coarse[np.argmin(cost.min(axis=0))] + np.arange(-substeps, substeps + 1) / substeps
+    cost, t, b = fits(shifts)
     j, g = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    t_jg = float(t[j, g])
-    return (math.sqrt(float(cost[j, g]) / on.sum()), float(range_m[j] + t_jg * (range_m[j + 1] - range_m[j])),
+    blend = float(t[j, g])
+    return (math.sqrt(float(cost[j, g]) / on.sum()), float(range_m[j] + blend * (range_m[j + 1] - range_m[j])),
             float(shifts[g] * step), b[j, :, g])
 
 
