@@ -1,6 +1,6 @@
 """The room detector on small simulated scenes: a wall, cylinders of two variants, a corner
 seen from inside, a pillar's face with its two cliff edges, an edge seen off its bisector,
-nothing in range, and the covariance scaling (sigma_scale).
+nothing in range, a pipe in front of a wall, and the covariance scaling (sigma_scale).
 
 Every scene is scanned a full turn on configs/room.yaml's table angles (1200 positions,
 circular) with the room's sensor pair; the pose given to the simulator is the table axis',
@@ -152,6 +152,90 @@ def test_the_pillars_face_is_a_plane_and_its_ends_are_edges(cfg, det, seed):
     for e in edges:
         assert e.variant == "white_paint/r4.8cm" and e.confidence == pytest.approx(0.9)
         assert e.covariance[0, 0] > faces[0].covariance[0, 0]    # the bearing's error adds to the range's
+
+
+# -- a thin pole in front of a wall ------------------------------------------------------------
+def pipe_before_wall(cfg, range_m, bearing_deg, wall_m, radius_m=0.025):
+    """An aluminium pipe whose nearest surface is ``range_m`` from the origin at ``bearing_deg``,
+    and a painted wall ``wall_m`` away square to that bearing (the corridor's pipe and wall)."""
+    b = math.radians(bearing_deg)
+    n = np.array([math.cos(b), math.sin(b)])
+    t = np.array([-n[1], n[0]])
+    return World.from_shapes([((Point(*((range_m + radius_m) * n)), radius_m), cfg.targets.materials["aluminium"]),
+                              (LineString([wall_m * n - 1.5 * t, wall_m * n + 1.5 * t]), cfg.targets.materials["white_paint"])])
+
+
+def without_narrow_fit(det):
+    plain = copy.copy(det)
+    plain.narrow_rms_factor = 0.0               # no residual passes: the fit on a background is off
+    return plain
+
+
+@pytest.mark.parametrize("range_m,bearing_deg,wall_m,seed", [(0.20, -70.0, 0.425, None), (0.20, -70.0, 0.425, 1),
+                                                             (0.18, 0.0, 0.40, 6)])
+def test_a_pipe_before_a_wall_once_undecided_is_a_cylinder_at_its_surface(cfg, det, range_m, bearing_deg, wall_m, seed):
+    w = pipe_before_wall(cfg, range_m, bearing_deg, wall_m)
+    assert [d.type for d in detect(cfg, without_narrow_fit(det), w, (0.0, 0.0, 0.0), seed)] == ["undecided"]
+    found = detect(cfg, det, w, (0.0, 0.0, 0.0), seed)
+    assert [d.type for d in found] == ["cylinder"]
+    d = found[0]
+    assert d.range_m == pytest.approx(range_m, abs=0.005)
+    assert abs(math.degrees(difference(d.azimuth_rad, math.radians(bearing_deg)))) < 0.3
+    assert d.variant == "aluminium/r2.5cm" and d.radius_m == 0.025
+    assert int(np.argmax(d.posterior)) == TARGET_TYPES.index("cylinder")
+    # at least the references' leave-one-out spread (times sigma_scale), however well it fitted
+    cal = det.calibrations[Variant("aluminium", 0.025)]
+    k = TARGET_TYPES.index("cylinder")
+    assert d.covariance[0, 0] >= 9.0 * cal.range_var_m2[k] and d.covariance[1, 1] >= 9.0 * cal.azimuth_var_rad2[k]
+
+
+def test_a_pipe_beyond_the_references_before_a_wall_stays_undecided(cfg, det):
+    w = pipe_before_wall(cfg, 0.41, 30.0, 0.635)          # the references reach 40 cm
+    assert not of_type(detect(cfg, det, w, (0.0, 0.0, 0.0), 2), "cylinder")
+
+
+@pytest.mark.parametrize("world", ["wall", "pipe", "wood_leg", "corner", "pillar"])
+def test_plain_scenes_are_detected_as_without_the_fit_on_a_background(cfg, det, world):
+    paint = cfg.targets.materials["white_paint"]
+    pose = (0.0, 0.0, 0.0)
+    if world == "wall":
+        w = wall(paint, 30.0, 0.40)
+    elif world in ("pipe", "wood_leg"):
+        material, radius_m = ("aluminium", 0.025) if world == "pipe" else ("wood", 0.048)
+        w = World.from_shapes([((Point(0.35 + radius_m, 0.0), radius_m), cfg.targets.materials[material])])
+    elif world == "corner":
+        w = World.from_shapes([(LineString([(0.35, -1.5), (0.35, 0.35), (-1.5, 0.35)]), paint)])
+    else:
+        w, pose = cfg.world, (2.75, 0.82, 0.0)
+    a = detect(cfg, det, w, pose, seed=4)
+    b = detect(cfg, without_narrow_fit(det), w, pose, seed=4)
+    assert [d.type for d in a] == [d.type for d in b]
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal([x.range_m, x.azimuth_rad], [y.range_m, y.azimuth_rad])
+        np.testing.assert_array_equal(x.covariance, y.covariance)
+
+
+def test_the_fit_on_a_baseline_recovers_a_blend_a_shift_and_the_baselines(det):
+    from irmap.detector import _fit_on_baseline, _top
+
+    lib = det.libraries[Variant("aluminium", 0.025)]
+    refs = lib["cylinder"]
+    g = det.window_rad
+    step = float(g[1] - g[0])
+    j, t, shift_rad = 3, 0.4, 1.25 * step
+    blend = refs.scans[j] + t * (refs.scans[j + 1] - refs.scans[j])
+    scan_v = np.stack([np.interp(g - shift_rad, g, c, left=0.0, right=0.0) for c in blend])
+    scan_v = np.minimum(scan_v + np.array([[0.3], [0.1]]), lib.saturation_v)
+    top = _top(scan_v, scan_v > 0.3, 0.5)
+    assert top.sum() > 20 and not np.any(top[:, :100])
+    rms, range_m, az, base = _fit_on_baseline(g, scan_v, top, refs.scans, refs.range_m, lib.saturation_v,
+                                              lib.saturation_tol_v)
+    assert range_m == pytest.approx(refs.range_m[j] + t * (refs.range_m[j + 1] - refs.range_m[j]), abs=1e-3)
+    assert az == pytest.approx(shift_rad, abs=1e-9)
+    np.testing.assert_allclose(base, [0.3, 0.1], atol=0.01)
+    assert rms < 0.01
+    assert _fit_on_baseline(g, scan_v, np.zeros_like(top), refs.scans, refs.range_m, lib.saturation_v,
+                            lib.saturation_tol_v) is None
 
 
 # -- the turned edge references -----------------------------------------------------------
