@@ -161,10 +161,9 @@ class Detector:
         self._variants = {v.name: v for v in libraries}
         self.narrow_top_fraction = 0.5          # a pole's hump is fitted where it reads half its peak or more
         self.narrow_rms_factor = 2.5            # ... to this many times the ordinary limit (its background's shape)
-        self._widest_top = {v: int(_top(lib["cylinder"].scans.reshape(-1, lib["cylinder"].scans.shape[-1]),
-                                        lib["cylinder"].scans.reshape(-1, lib["cylinder"].scans.shape[-1]) > 0,
-                                        self.narrow_top_fraction).sum(axis=1).max())
-                            for v, lib in libraries.items() if "cylinder" in v.types}
+        rows = {v: lib["cylinder"].scans.reshape(-1, self.window_rad.size) for v, lib in libraries.items()
+                if "cylinder" in v.types}                   # every cylinder reference's sensors (n s, w)
+        self._widest_top = {v: int(_top(r, r > 0, self.narrow_top_fraction).sum(axis=1).max()) for v, r in rows.items()}
 
     def detect(self, angles_rad: np.ndarray, scan_v: np.ndarray, circular: bool) -> list[RoomDetection]:
         """Detections of one scan ``(s, p)`` on the evenly spaced table angles ``(p,)``."""
