@@ -173,6 +173,7 @@ class Detector:
         rows = {v: lib["cylinder"].scans.reshape(-1, self.window_rad.size) for v, lib in libraries.items()
                 if "cylinder" in v.types}                   # every cylinder reference's sensors (n s, w)
         self._widest_top = {v: int(_top(r, r > 0, self.narrow_top_fraction).sum(axis=1).max()) for v, r in rows.items()}
+        self._cylinder_peaks = {v: libraries[v]["cylinder"].scans.max(axis=(1, 2)) for v in rows}   # (k,)
 
     def detect(self, angles_rad: np.ndarray, scan_v: np.ndarray, circular: bool) -> list[RoomDetection]:
         """Detections of one scan ``(s, p)`` on the evenly spaced table angles ``(p,)``."""
@@ -352,6 +353,7 @@ class Detector:
         as the widest of a variant's references is not one of its poles."""
         top = _top(sub, mask, self.narrow_top_fraction)
         width = int(top.sum(axis=1).max())
+        highest = float(sub[top].max()) if top.any() else 0.0
         best = None
         for variant, lib in self.libraries.items():
             if "cylinder" not in variant.types:
@@ -359,8 +361,17 @@ class Detector:
             refs = lib["cylinder"]
             if width > 1.5 * self._widest_top[variant]:
                 continue                                    # a broader hump than this variant's poles make
-            fit = _fit_on_baseline(self.window_rad, sub, top, refs.scans, refs.range_m, lib.saturation_v,
-                                   lib.saturation_tol_v)
+            # the pole alone reads no more than the return: only the pairs from the first
+            # whose farther reference's peak is below the return's (a background adds to it)
+            below = np.nonzero(self._cylinder_peaks[variant][1:] <= highest + lib.saturation_tol_v)[0]
+            if below.size == 0:
+                continue
+            j = int(below[0])
+            # twice the allowance (or the best so far) at whole steps: no pole, and the finer
+            # shifts are not worth trying (most tries fail)
+            give_up = 2.0 * min(self.narrow_rms_factor * limit_v, best[0][0] if best else math.inf)
+            fit = _fit_on_baseline(self.window_rad, sub, top, refs.scans[j:], refs.range_m[j:], lib.saturation_v,
+                                   lib.saturation_tol_v, give_up_v=give_up)
             if fit is not None and (best is None or fit[0] < best[0][0]):
                 best = (fit, variant, refs)
         if best is None:
@@ -474,13 +485,14 @@ def _top(scan_v: np.ndarray, mask: np.ndarray, fraction: float) -> np.ndarray:
 
 def _fit_on_baseline(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarray, refs_v: np.ndarray,
                      range_m: np.ndarray, saturation_v: float, saturation_tol_v: float,
-                     search_rad: float = math.radians(3.0), substeps: int = 4):
+                     search_rad: float = math.radians(3.0), substeps: int = 4, give_up_v: float = math.inf):
     """The best fit of one type's references ``refs_v (n, s, w)`` at ``range_m (n,)``, blended
     between neighbours as :class:`~irmap.classify.best.TemplateFit` does, plus a constant
     b >= 0 per sensor, to ``scan_v (s, w)`` on ``mask (s, w)`` (both on the window
     ``window_rad (w,)``, evenly spaced); the sum is clipped at ``saturation_v``. Shifts are
     tried every grid step within ``search_rad`` of where the maxima line up, then every
-    ``1 / substeps`` of a step about the best.
+    ``1 / substeps`` of a step about the best, unless the whole steps' best residual is above
+    ``give_up_v`` already.
 
     Returns (rms_v over the mask, range_m, azimuth_rad in the window, baseline_v (s,)), or
     None for a mask of fewer than three positions. The blend and the baselines are solved by
@@ -527,6 +539,8 @@ def _fit_on_baseline(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarra
     reach = math.ceil(search_rad / step)
     coarse = lag + np.arange(-reach, reach + 1.0)                   # in grid steps
     cost, _, _ = fits(coarse)
+    if math.sqrt(float(cost.min()) / on.sum()) > give_up_v:
+        return None
     shifts = coarse[np.argmin(cost.min(axis=0))] + np.arange(-substeps, substeps + 1) / substeps
     cost, t, b = fits(shifts)
     j, g = np.unravel_index(int(np.argmin(cost)), cost.shape)
