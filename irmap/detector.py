@@ -286,6 +286,7 @@ class Detector:
             turned = self._best(sub, mask, ("edge",), turned=True, summary=summary)
             if turned is not None and (found is None or turned.rms_v < found.rms_v):
                 found = turned if found is None else turned._replace(per_type=np.minimum(turned.per_type, found.per_type))
+        from_core = False
         if found is not None and (found.rms_v > limit or found.type_index == _PLANE):
             # a wall's references hold where the beam is all on it: away from its ends, where
             # it falls off a cliff (a pillar's face) or a neighbour's light mixes in (a valley)
@@ -297,7 +298,7 @@ class Detector:
                 for part in (core, away):
                     plane = None if part is None else self._best(sub, part, ("plane",), turned=False, summary=summary)
                     if plane is not None and plane.rms_v < found.rms_v:
-                        found = plane
+                        found, from_core = plane, part is core
             elif away is not None:
                 # a wall that fits: its fit away from the ends counts (the room's walls 0 and
                 # 1: 0.02-0.03 deg of bearing spread, against 0.05-0.07 with them)
@@ -322,7 +323,9 @@ class Detector:
         post = np.exp(_log_softmax(cal.beta * scores))
         kind = TARGET_TYPES[k]
         loo = np.diag([cal.range_var_m2[k], cal.azimuth_var_rad2[k]])
-        own = self.method.covariance(self.libraries[variant], kind, found.detail, found.prepared) if kind == "plane" else None
+        own = None
+        if kind == "plane" and not from_core:
+            own = self.method.covariance(self.libraries[variant], kind, found.detail, found.prepared)
         if own is not None:
             # the fit's own covariance, plus the references' error between grid ranges
             # (range and azimuth alike): leaving one out doubles the range gap, and linear
@@ -331,8 +334,10 @@ class Detector:
             cov = own + loo / _GAP_SHRINK
         else:
             # the leave-one-out covariance: an edge fitted off its bisector is off by 1-4 cm
-            # and 1 deg with a residual that does not show it (docs/mapping.md); and a wall
-            # whose mask is too small to tell range from azimuth
+            # and 1 deg with a residual that does not show it (docs/mapping.md); a wall
+            # whose mask is too small to tell range from azimuth; and a wall's core, fitted
+            # where its whole return fits nothing (surfaces mixed: the corridor's wall beside
+            # its door, 0.65 deg off where its own fit said 0.08)
             cov = loo
         cov = cov * near_limit(rms, limit)
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
