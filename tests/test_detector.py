@@ -182,6 +182,26 @@ def test_a_face_wider_than_the_beam_keeps_its_bearing_unless_its_normal_nears_an
     assert sd_deg >= 1.5 * det.sigma_scale["plane"] - 1e-9 if y_m == 1.20 else sd_deg < 0.2
 
 
+def test_a_wall_beside_a_door_of_another_material_is_trusted_as_its_references_are(cfg, det):
+    """A painted wall 65 cm away meeting a wooden door 15 cm from the foot of the normal (the
+    corridor's): no reference fits the mixed return, the top of its hump is pulled by half a
+    degree, and the detection says so with the references' leave-one-out spread, not the
+    much tighter one of its fit. (With the door 10 cm from the foot, the pull is 1.5 deg, 6
+    times that spread: docs/mapping.md, known limits.)"""
+    door_x_m = 0.15
+    paint, wood = cfg.targets.materials["white_paint"], cfg.targets.materials["wood"]
+    w = World.from_shapes([(LineString([(-1.5, 0.65), (door_x_m, 0.65)]), paint),
+                           (LineString([(door_x_m, 0.648), (1.5, 0.648)]), wood)])
+    walls = of_type(detect(cfg, det, w, (0.0, 0.0, 0.0)), "plane")
+    assert len(walls) == 1
+    d = walls[0]
+    assert d.range_m == pytest.approx(0.65, abs=0.005)
+    err = difference(d.azimuth_rad, math.pi / 2)
+    cal = det.calibrations[Variant("white_paint", 0.048)]
+    assert d.covariance[1, 1] >= cal.azimuth_var_rad2[0] * det.sigma_scale["plane"] ** 2
+    assert abs(err) < 3 * math.sqrt(d.covariance[1, 1])
+
+
 # -- a thin pole in front of a wall ------------------------------------------------------------
 def pipe_before_wall(cfg, range_m, bearing_deg, wall_m, radius_m=0.025):
     """An aluminium pipe whose nearest surface is ``range_m`` from the origin at ``bearing_deg``,
