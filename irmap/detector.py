@@ -372,9 +372,9 @@ class Detector:
             if below.size == 0:
                 continue
             j = int(below[0])
-            # twice the allowance (or the best so far) at whole steps: no pole, and the finer
-            # shifts are not worth trying (most tries fail)
-            give_up = 2.0 * min(self.narrow_rms_factor * limit_v, best[0][0] if best else math.inf)
+            # above the allowance by a quarter at whole shifts (the finer ones gain less), or
+            # twice the best so far: no pole, and the finer shifts are not worth trying
+            give_up = min(1.25 * self.narrow_rms_factor * limit_v, 2.0 * best[0][0] if best else math.inf)
             fit = _fit_on_baseline(self.window_rad, sub, top, refs.scans[j:], refs.range_m[j:], lib.saturation_v,
                                    lib.saturation_tol_v, give_up_v=give_up)
             if fit is not None and (best is None or fit[0] < best[0][0]):
@@ -505,52 +505,57 @@ def _fit_on_baseline(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarra
     clipped model."""
     if mask.sum() < 3:
         return None
-    cols = np.nonzero(mask.any(axis=0))[0]                          # only the masked columns count
-    on = mask[:, cols].astype(float)                                # (s, c)
-    obs = scan_v[:, cols]
-    unsat = on * (obs < saturation_v - saturation_tol_v)
     n, s, w = refs_v.shape
     step = float(window_rad[1] - window_rad[0])
     padded = np.concatenate([np.zeros((n, s, 1)), refs_v, np.zeros((n, s, 1))], axis=-1)
+    sensors = []                                   # each sensor on its own masked positions
+    for k in range(s):
+        cols = np.nonzero(mask[k])[0]
+        if cols.size:
+            obs = scan_v[k, cols]
+            sensors.append((k, cols, obs, (obs < saturation_v - saturation_tol_v).astype(float)))
 
     def fits(shifts):
-        """Per pair and shift (n - 1, g): the cost, the blend, and the baselines (n - 1, s, g)."""
-        # the references read at column - shift, by linear interpolation (zero off the window)
-        x = cols[None, :] - shifts[:, None]
-        i = np.floor(x).astype(int)
-        f = x - i
-        shifted = padded[..., np.clip(i + 1, 0, w + 1)] * (1.0 - f) + padded[..., np.clip(i + 2, 0, w + 1)] * f
-        a, d = shifted[:-1], shifted[1:] - shifted[:-1]             # pairs (n - 1, s, g, c)
-        u = unsat[None, :, None, :]
-        r = obs[None, :, None, :] - a
-        # normal equations of (t, b_0 .. b_s-1) for every pair and shift: (n - 1, g, 1 + s, 1 + s)
-        lhs = np.zeros((n - 1, shifts.size, 1 + s, 1 + s))
-        rhs = np.zeros((n - 1, shifts.size, 1 + s))
-        lhs[..., 0, 0] = (u * d * d).sum(axis=(1, 3))
-        rhs[..., 0] = (u * d * r).sum(axis=(1, 3))
-        for k in range(s):
-            lhs[..., 0, 1 + k] = lhs[..., 1 + k, 0] = (u[:, k] * d[:, k]).sum(axis=-1)
-            lhs[..., 1 + k, 1 + k] = max(float(unsat[k].sum()), 1.0)
-            rhs[..., 1 + k] = (u[:, k] * r[:, k]).sum(axis=-1)
-        t = np.clip(np.linalg.solve(lhs + 1e-9 * np.eye(1 + s), rhs[..., None])[..., 0, 0], 0.0, 1.0)
-        model = a + t[:, None, :, None] * d
-        b = np.maximum((u * (obs[None, :, None, :] - model)).sum(axis=-1)
-                       / np.maximum(unsat.sum(axis=-1), 1.0)[None, :, None], 0.0)
-        model = np.minimum(model + b[..., None], saturation_v)
-        return (on[None, :, None, :] * (obs[None, :, None, :] - model) ** 2).sum(axis=(1, 3)), t, b
+        """Per pair and shift (n - 1, g): the cost, the blend, and the baselines (n - 1, s, g).
+        With b_k the mean residual of sensor k, the blend's normal equation is one sum over
+        the sensors of centred products: t = sum_k S_k(d, r) / sum_k S_k(d, d)."""
+        num, den = np.zeros((n - 1, shifts.size)), np.zeros((n - 1, shifts.size))
+        parts = []
+        for k, cols, obs, unsat in sensors:
+            # the references read at column - shift, by linear interpolation (zero off the window)
+            x = cols[None, :] - shifts[:, None]                                    # (g, c)
+            i = np.floor(x).astype(int)
+            f = x - i
+            ref = padded[:, k]                                                     # (n, w + 2)
+            shifted = ref[:, np.clip(i + 1, 0, w + 1)] * (1.0 - f) + ref[:, np.clip(i + 2, 0, w + 1)] * f
+            a, d = shifted[:-1], np.diff(shifted, axis=0)                          # (n - 1, g, c)
+            r = obs - a
+            du = d * unsat                                                         # least squares on the unsaturated
+            count = max(float(unsat.sum()), 1.0)
+            sd, sr = du.sum(axis=-1), r @ unsat
+            num += np.einsum("pgc,pgc->pg", du, r) - sd * sr / count
+            den += np.einsum("pgc,pgc->pg", du, d) - sd * sd / count
+            parts.append((k, a, d, sd, sr, count, obs))
+        t = np.clip(num / np.maximum(den, 1e-12), 0.0, 1.0)
+        cost, b = np.zeros_like(t), np.zeros((n - 1, s, shifts.size))
+        for k, a, d, sd, sr, count, obs in parts:
+            b[:, k] = np.maximum((sr - t * sd) / count, 0.0)
+            e = obs - np.minimum(a + t[..., None] * d + b[:, k, :, None], saturation_v)   # all of the mask, clipped
+            cost += np.einsum("pgc,pgc->pg", e, e)
+        return cost, t, b
 
-    live = [k for k in range(s) if mask[k].any()]
-    lag = np.mean([np.argmax(np.where(mask[k], scan_v[k], -np.inf)) - np.argmax(refs_v[n // 2, k]) for k in live])
+    lag = np.mean([np.argmax(np.where(mask[k], scan_v[k], -np.inf)) - np.argmax(refs_v[n // 2, k])
+                   for k, _, _, _ in sensors])
     reach = math.ceil(search_rad / step)
     coarse = lag + np.arange(-reach, reach + 1.0)                   # in grid steps
     cost, _, _ = fits(coarse)
-    if math.sqrt(float(cost.min()) / on.sum()) > give_up_v:
+    if math.sqrt(float(cost.min()) / mask.sum()) > give_up_v:
         return None
     shifts = coarse[np.argmin(cost.min(axis=0))] + np.arange(-substeps, substeps + 1) / substeps
     cost, t, b = fits(shifts)
     j, g = np.unravel_index(int(np.argmin(cost)), cost.shape)
     blend = float(t[j, g])
-    return (math.sqrt(float(cost[j, g]) / on.sum()), float(range_m[j] + blend * (range_m[j + 1] - range_m[j])),
+    return (math.sqrt(float(cost[j, g]) / mask.sum()), float(range_m[j] + blend * (range_m[j + 1] - range_m[j])),
             float(shifts[g] * step), b[j, :, g])
 
 
