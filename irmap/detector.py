@@ -302,7 +302,7 @@ class Detector:
             elif away is not None:
                 # a wall that fits: its fit away from the ends counts (the room's walls 0 and
                 # 1: 0.02-0.03 deg of bearing spread, against 0.05-0.07 with them)
-                plane = self._best(sub, away, ("plane",), turned=False, summary=summary)
+                plane = self._best(sub, away, ("plane",), turned=False, summary=summary, only=found.variant)
                 if plane is not None:
                     found = plane._replace(per_type=found.per_type)      # the types as the whole return has them
         if found is None or found.rms_v > limit:
@@ -418,12 +418,12 @@ class Detector:
                         out[k, hi - cut + 1:hi + 1] = False
         return out if found else None
 
-    def _best(self, sub, mask, types, turned: bool, summary) -> _Best | None:
-        """The best fit of ``types`` over the unturned variants (or the turned ones), or None.
-        ``summary``: the window's (:func:`~irmap.classify.base.summarize`)."""
+    def _best(self, sub, mask, types, turned: bool, summary, only: Variant | None = None) -> _Best | None:
+        """The best fit of ``types`` over the unturned variants (or the turned ones; or the
+        variant ``only``), or None. ``summary``: the window's (:func:`~irmap.classify.base.summarize`)."""
         best, per_type, prepared = None, np.full(4, np.inf), None
         for variant, lib in self.libraries.items():
-            if bool(variant.edge_orientation_rad) != turned:
+            if bool(variant.edge_orientation_rad) != turned or (only is not None and variant != only):
                 continue
             wanted = tuple(t for t in types if t in variant.types)
             if not wanted:
