@@ -9,6 +9,12 @@ of the window is masked, so a neighbour's hump does not count), the irmap ``best
 of :mod:`irmap.classify.best`. The best type over all variants wins; the softmax of the fit
 costs, with the temperature learned on the references, is the posterior over types.
 
+A wall's references hold where the beam lies all on it, so a wall is fitted again away from
+its ends; a face narrower than the beam, or seen with its normal near an end, fits no
+reference, and its detection's covariance says so. A thin pole in front of a wall (a pipe)
+is a narrow hump on the wall's broad one: where nothing else fits, it is fitted on its top
+with the wall's light as a constant background.
+
 A corner in a room is where two walls meet: its return is the two walls' humps with the
 valley between them staying well above the noise floor (paper B's corner is exactly such a
 double hump). So two touching plane returns whose normals are 90° apart and whose lines
@@ -136,8 +142,9 @@ class Detector:
         undecided (it explains the return no better than a neighbour or a mixed surface would);
         below it, the covariance grows as the residual nears it (:func:`near_limit`)
     sigma_scale : type -> factor on the detections' standard deviations (each fit's own, for
-        planes; the references' leave-one-out spread, for the others): a room's returns
-        (surfaces that mix materials, walls cut short) miss more than either says
+        planes that fit; the references' leave-one-out spread, for the others; either with
+        the floors of a face cut short): a room's returns (surfaces that mix materials, walls
+        cut short) miss more than either says
     """
 
     def __init__(self, libraries: dict[Variant, ReferenceLibrary], floor_v: float, prominence_v: float,
@@ -162,13 +169,15 @@ class Detector:
         # the beam: the room's 40 cm pillar face from 70 cm, not from 38), or with the normal
         # within cut_short_margin_rad of a cliff or beyond it. No reference has it: its fit's
         # bearing is pulled towards the visible part, and a narrow face's range is long (the
-        # beam's light off the face is missing). Noise-free, from 70 cm: up to 2.4 deg and 0.8 cm
+        # beam's light off the face is missing). Noise-free, from 70 cm: up to 2.4 deg and 0.8 cm,
+        # which these floors cover at 1.6 sigma with the plane's sigma_scale of 2
         self.cut_short_margin_rad = math.radians(10.0)
         self.narrow_face_rad = math.radians(45.0)
         self.cut_short_azimuth_var_rad2 = math.radians(1.5) ** 2
         self.narrow_face_range_var_m2 = 0.005 ** 2
         self._variants = {v.name: v for v in libraries}
         self.narrow_top_fraction = 0.5          # a pole's hump is fitted where it reads half its peak or more
+        # (the references' widest top below is taken with it, once)
         self.narrow_rms_factor = 2.5            # ... to this many times the ordinary limit (its background's shape)
         rows = {v: lib["cylinder"].scans.reshape(-1, self.window_rad.size) for v, lib in libraries.items()
                 if "cylinder" in v.types}                   # every cylinder reference's sensors (n s, w)
@@ -305,8 +314,10 @@ class Detector:
                 plane = self._best(sub, away, ("plane",), turned=False, summary=summary, only=found.variant)
                 if plane is not None:
                     found = plane._replace(per_type=found.per_type)      # the types as the whole return has them
-        if found is None or found.rms_v > limit:
+        if (found is None or found.rms_v > limit) and sub.shape[0] > 1:
             # a thin pole standing in front of a wall: its narrow hump on the wall's broad one
+            # (only with a pair: one sensor has no parallax to tell the pole's range, and the
+            # background takes its height, so one sensor's fits were 1-4 cm long)
             narrow = self._narrow_on_background(sub, mask, centre, limit)
             if narrow is not None:
                 return narrow
@@ -385,7 +396,7 @@ class Detector:
         k = TARGET_TYPES.index("cylinder")
         limit = self.narrow_rms_factor * limit_v
         step_m = float(np.min(np.diff(refs.range_m)))
-        if rms > limit or range_m > float(refs.range_m.max()) - 0.5 * step_m:
+        if rms >= limit or range_m > float(refs.range_m.max()) - 0.5 * step_m:
             return None
         cal = self.calibrations[variant]
         cov = np.diag([cal.range_var_m2[k], cal.azimuth_var_rad2[k]]) * near_limit(rms, limit)
@@ -477,9 +488,9 @@ def _top(scan_v: np.ndarray, mask: np.ndarray, fraction: float) -> np.ndarray:
     mask (s, w)."""
     out = np.zeros_like(mask, dtype=bool)
     for k in range(scan_v.shape[0]):
-        v = np.where(mask[k], scan_v[k], 0.0)
         if not mask[k].any():
             continue
+        v = np.where(mask[k], scan_v[k], -np.inf)
         i = int(np.argmax(v))
         low = np.nonzero(~mask[k] | (v < fraction * v[i]))[0]
         lo = int(low[low < i].max()) + 1 if np.any(low < i) else 0
@@ -500,7 +511,7 @@ def _fit_on_baseline(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarra
     ``give_up_v`` already.
 
     Returns (rms_v over the mask, range_m, azimuth_rad in the window, baseline_v (s,)), or
-    None for a mask of fewer than three positions. The blend and the baselines are solved by
+    None for a mask of fewer than three positions or a fit given up on. The blend and the baselines are solved by
     least squares on the unsaturated positions, the residual taken on all of them with the
     clipped model."""
     if mask.sum() < 3:

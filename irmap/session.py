@@ -532,6 +532,8 @@ def single_detections(cfg: SessionConfig, steps: list[Step], placed_with: str = 
     the ``"true"`` pose (the detector's error alone)."""
     from .measurement import wall_inverse
 
+    if placed_with not in ("prior", "true"):
+        raise ValueError(f"placed_with must be 'prior' or 'true', not {placed_with!r}")
     out = []
     for s in steps:
         pose = s.true_pose if placed_with == "true" else s.prior_pose

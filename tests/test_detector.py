@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString, Point
 
-from irmap.detector import Detector, RoomDetection, Variant
+from irmap.detector import Detector, RoomDetection, Variant, near_limit
 from irmap.session import build_detector, load_session
 from irmap_robot.angles import difference
 from irmap_robot.config import default_config_path
@@ -124,6 +124,19 @@ def test_a_room_corner_gives_two_planes_and_a_corner_at_the_vertex(cfg, det, hea
     assert int(np.argmax(c.posterior)) == TARGET_TYPES.index("corner")
 
 
+def test_a_wall_is_fitted_away_from_the_valley_it_shares_with_its_neighbour(cfg, det):
+    """Walls x = 45 cm and y = 30 cm meeting in a corner, noise-free: the far wall's fit over
+    its whole return leans on the valley, where its neighbour's light is mixed in (0.23 deg
+    off); fitted away from it, both walls are right to 0.03 deg and 0.2 mm."""
+    w = World.from_shapes([(LineString([(0.45, -1.5), (0.45, 0.30), (-1.5, 0.30)]),
+                            cfg.targets.materials["white_paint"])])
+    planes = sorted(of_type(detect(cfg, det, w, (0.0, 0.0, 0.0)), "plane"), key=lambda d: abs(d.azimuth_rad))
+    assert len(planes) == 2
+    for d, (range_m, normal) in zip(planes, [(0.45, 0.0), (0.30, math.pi / 2)]):
+        assert d.range_m == pytest.approx(range_m, abs=2e-4)
+        assert abs(math.degrees(difference(d.azimuth_rad, normal))) < 0.03
+
+
 def test_a_corner_at_the_scans_seam_behind_the_robot_is_found(cfg, det):
     vertex = np.array([0.35, 0.35])
     w = World.from_shapes([(LineString([(0.35, -1.5), tuple(vertex), (-1.5, 0.35)]),
@@ -169,17 +182,17 @@ def test_a_face_narrower_than_the_beam_gives_a_loose_bearing_and_range(cfg, det,
     assert math.sqrt(f.covariance[0, 0]) >= 0.005 * scale - 1e-12
 
 
-@pytest.mark.parametrize("y_m", [1.20, 1.40])
+@pytest.mark.parametrize("y_m", [1.20, 1.40, 1.60])
 def test_a_face_wider_than_the_beam_keeps_its_bearing_unless_its_normal_nears_an_end(cfg, det, y_m):
     """The same face from 38 cm (55 deg wide): its bearing is right to a tenth of a degree,
-    and tight, except with the normal at the face's end (y = 120 cm)."""
+    and tight, except with the normal at either of the face's ends (y = 120 and 160 cm)."""
     found = detect(cfg, det, cfg.world, (3.28, y_m, math.pi / 2))
     faces = [d for d in of_type(found, "plane") if abs(math.degrees(difference(d.azimuth_rad, math.pi / 2))) < 10]
     assert len(faces) == 1
     assert faces[0].range_m == pytest.approx(0.38, abs=0.002)
     assert abs(math.degrees(difference(faces[0].azimuth_rad, math.pi / 2))) < 0.1
     sd_deg = math.degrees(math.sqrt(faces[0].covariance[1, 1]))
-    assert sd_deg >= 1.5 * det.sigma_scale["plane"] - 1e-9 if y_m == 1.20 else sd_deg < 0.2
+    assert sd_deg >= 1.5 * det.sigma_scale["plane"] - 1e-9 if y_m != 1.40 else sd_deg < 0.2
 
 
 def test_a_wall_beside_a_door_of_another_material_is_trusted_as_its_references_are(cfg, det):
@@ -198,7 +211,10 @@ def test_a_wall_beside_a_door_of_another_material_is_trusted_as_its_references_a
     assert d.range_m == pytest.approx(0.65, abs=0.005)
     err = difference(d.azimuth_rad, math.pi / 2)
     cal = det.calibrations[Variant("white_paint", 0.048)]
-    assert d.covariance[1, 1] >= cal.azimuth_var_rad2[0] * det.sigma_scale["plane"] ** 2
+    limit = det.rms_v + det.rms_fraction * d.peak_v
+    loo = np.diag([cal.range_var_m2[0], cal.azimuth_var_rad2[0]])
+    np.testing.assert_allclose(d.covariance, loo * near_limit(d.fit_rms_v, limit) * det.sigma_scale["plane"] ** 2,
+                               rtol=1e-12)
     assert abs(err) < 3 * math.sqrt(d.covariance[1, 1])
 
 

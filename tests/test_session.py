@@ -18,7 +18,7 @@ import yaml
 from irmap.cli import main
 from irmap.export import occupancy, read_json, read_nav2
 from irmap.metrics import wall_error
-from irmap.session import build_detector, load_session, plan, replay, run, session_metrics
+from irmap.session import build_detector, load_session, plan, replay, run, session_metrics, single_detections
 from irmap.sessionlog import Skipped
 from irmap_robot.config import ConfigError, default_config_path
 from irmap_robot.rig import compose
@@ -309,6 +309,8 @@ def test_single_scans_placed_with_the_true_poses_are_the_detectors_error_alone(c
     assert k["single_wall_rho_mae_cm"] == pytest.approx(k["single_true_pose_wall_rho_mae_cm"], abs=1e-9)
     assert m["single_true_pose_wall_rho_mae_cm"] == pytest.approx(k["single_true_pose_wall_rho_mae_cm"], rel=1e-6)
     assert m["single_wall_rho_mae_cm"] > m["single_true_pose_wall_rho_mae_cm"]
+    with pytest.raises(ValueError, match="placed_with"):
+        single_detections(cfg, live[0], placed_with="truth")
 
 
 def test_slam_keeps_the_pose_within_a_few_centimetres(cfg, live, detector):
