@@ -51,7 +51,7 @@ from .segmentation import Return, returns
 __all__ = ["Variant", "Detector", "variant_references", "RoomDetection", "detect_stream", "near_limit"]
 
 _SINGLE_TYPES = ("plane", "edge", "cylinder")
-_PLANE = TARGET_TYPES.index("plane")
+_PLANE, _CYLINDER = TARGET_TYPES.index("plane"), TARGET_TYPES.index("cylinder")
 _GAP_SHRINK = 16.0        # leave-one-out over in-grid variance: the gap doubled, error ~ gap^2, variance ~ gap^4
 
 
@@ -393,13 +393,12 @@ class Detector:
         if best is None:
             return None
         (rms, range_m, az, _), variant, refs = best
-        k = TARGET_TYPES.index("cylinder")
         limit = self.narrow_rms_factor * limit_v
         step_m = float(np.min(np.diff(refs.range_m)))
         if rms >= limit or range_m > float(refs.range_m.max()) - 0.5 * step_m:
             return None
         cal = self.calibrations[variant]
-        cov = np.diag([cal.range_var_m2[k], cal.azimuth_var_rad2[k]]) * near_limit(rms, limit)
+        cov = np.diag([cal.range_var_m2[_CYLINDER], cal.azimuth_var_rad2[_CYLINDER]]) * near_limit(rms, limit)
         post = np.array([0.05, 0.0, 0.05, 0.9])             # cylinder alone was tried
         return RoomDetection("cylinder", range_m, wrap(centre_rad + az), post, cov, variant.name,
                              variant.cylinder_radius_m, rms, float(sub.max()))
@@ -511,9 +510,9 @@ def _fit_on_baseline(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarra
     ``give_up_v`` already.
 
     Returns (rms_v over the mask, range_m, azimuth_rad in the window, baseline_v (s,)), or
-    None for a mask of fewer than three positions or a fit given up on. The blend and the baselines are solved by
-    least squares on the unsaturated positions, the residual taken on all of them with the
-    clipped model."""
+    None for a mask of fewer than three positions or a fit given up on. The blend and the
+    baselines are solved by least squares on the unsaturated positions, the residual taken
+    on all of them with the clipped model."""
     if mask.sum() < 3:
         return None
     n, s, w = refs_v.shape
