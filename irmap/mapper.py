@@ -465,7 +465,9 @@ class Mapper:
           the wall goes on there, so what looked like its end was a change of surface (a steel
           panel turns dark at an oblique view), not a convex edge;
         - a point within the new-landmark gate of a compatible point seen more often: one
-          landmark made twice by detections that straddled the gate (no duplicates)."""
+          landmark made twice by detections that straddled the gate (no duplicates);
+        - a wall whose line is within the new-landmark gate of one seen more often, for the same
+          reason (the other keeps both extents). The filter keeps both landmarks."""
         out = []
         for lm in self.landmarks:
             mean, cov = self._mean_cov(lm)
@@ -496,10 +498,35 @@ class Mapper:
                     if float(d @ np.linalg.solve(a.covariance + b.covariance, d)) <= self.new_gate:
                         a.confirmed = False
                         break
+        self._one_line_once(out)
         return [lm for lm in out if lm.confirmed] if confirmed_only else out
+
+    def _one_line_once(self, out: list[LandmarkEstimate]) -> None:
+        """Two confirmed walls whose lines the new-landmark gate cannot tell apart are one line
+        seen twice (its sightings straddled the gate after a drift of the heading): the map keeps
+        the one seen more often, with the extent of both."""
+        walls = sorted((lm for lm in out if lm.confirmed and lm.type == "plane"), key=lambda lm: -lm.sightings)
+        for i, b in enumerate(walls):
+            for a in walls[:i]:
+                if not a.confirmed:
+                    continue
+                rho, phi, extent = b.mean[0], b.mean[1], b.extent_m
+                if abs(wrap(phi - a.mean[1])) > math.pi / 2:           # the same line, written the other way
+                    rho, phi = -rho, phi + math.pi
+                    extent = None if extent is None else (-extent[1], -extent[0])
+                d = np.array([rho - a.mean[0], wrap(phi - a.mean[1])])
+                if abs(d[0]) > _SAME_LINE_M or abs(d[1]) > _SAME_LINE_RAD:
+                    continue
+                if float(d @ np.linalg.solve(a.covariance + b.covariance, d)) <= self.new_gate:
+                    b.confirmed = False
+                    if extent is not None:
+                        a.extent_m = extent if a.extent_m is None else (min(a.extent_m[0], extent[0]),
+                                                                         max(a.extent_m[1], extent[1]))
+                    break
 
 
 _SAME_POINT_M = 0.25      # farther apart than this, two points are never one landmark seen twice
+_SAME_LINE_M, _SAME_LINE_RAD = 0.05, math.radians(5.0)     # nor two walls' lines
 
 
 def _inside_wall(p, wall: LandmarkEstimate, seen, line_m: float = 0.02, gap_m: float = 0.05,

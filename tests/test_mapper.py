@@ -175,6 +175,39 @@ def test_two_points_the_new_gate_cannot_tell_apart_are_one_landmark_on_the_map()
     assert len(m.estimates(confirmed_only=False)) == 3
 
 
+def test_two_walls_the_new_gate_cannot_tell_apart_are_one_line_on_the_map():
+    """The wall y = 1 seen from x = 0..1 m, then a second landmark of it (made apart by hand,
+    0.2 deg and 1 mm off, as a heading's drift makes one) seen from x = 1.5..2 m: the map shows
+    the first, with both extents. A wall 5 cm off, or 1 deg off, stays a wall of its own, and
+    so does one written the other way round (rho < 0) when it is not the same line."""
+    m = Mapper("known", confirm_after=1)
+    r = np.diag([0.002 ** 2, math.radians(0.2) ** 2])
+    for x in np.linspace(0.0, 1.0, 5):
+        m.set_pose((x, 0.5, 0.0))
+        m.update([Observation("plane", *mm.wall_h((x, 0.5, 0.0), (1.0, math.pi / 2)), r)])
+    m.set_pose((1.5, 0.5, 0.0))
+    m._add("plane", 0.0, mm.wall_h((1.5, 0.5, 0.0), (1.001, math.pi / 2 + math.radians(0.2))), r)
+    m._add("plane", 0.0, mm.wall_h((1.5, 0.5, 0.0), (1.05, math.pi / 2)), r)
+    m._add("plane", 0.0, mm.wall_h((1.5, 0.5, 0.0), (1.0, math.pi / 2 + math.radians(1.0))), r)
+    m.set_pose((2.0, 0.5, 0.0))
+    m.update([Observation("plane", *mm.wall_h((2.0, 0.5, 0.0), (1.001, math.pi / 2 + math.radians(0.2))), r)])
+    walls = m.estimates()
+    assert len(m.estimates(confirmed_only=False)) == 4
+    assert [(round(w.mean[0], 3), round(math.degrees(w.mean[1]), 1)) for w in walls] == [(1.0, 90.0), (1.05, 90.0),
+                                                                                         (1.0, 91.0)]
+    assert walls[0].sightings == 5
+    lo, hi = walls[0].extent_m                          # along the line: -x sin(phi) + y cos(phi) = -x
+    assert lo == pytest.approx(-2.0, abs=0.01) and hi == pytest.approx(0.0, abs=1e-9)
+    # the same wall, its second landmark written (-rho, phi + pi): still one line
+    m2 = Mapper("known", confirm_after=1)
+    for x in (0.0, 0.5, 1.0):
+        m2.set_pose((x, 0.5, 0.0))
+        m2.update([Observation("plane", *mm.wall_h((x, 0.5, 0.0), (1.0, math.pi / 2)), r)])
+    m2.set_pose((0.0, 0.5, 0.0))
+    m2._add("plane", 0.0, mm.wall_h((0.0, 0.5, 0.0), (-1.001, -math.pi / 2 + math.radians(0.3))), r)
+    assert len(m2.estimates()) == 1 and len(m2.estimates(confirmed_only=False)) == 2
+
+
 def test_the_factored_update_of_large_maps_equals_filterpys():
     """The same SLAM session through filterpy's dense update and through the O(n^2) factored
     one gives the same state and covariance (to rounding)."""
