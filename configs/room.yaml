@@ -36,11 +36,11 @@ references:                             # what the detector knows: the room's su
     - {material: white_paint, edge_orientations_deg: [-40, -30, -20, -10, 10, 20, 30, 40]}
     - {material: wood, cylinder_radius_cm: 4.8}
     - {material: aluminium, cylinder_radius_cm: 2.5}
-  sigma_scale:                          # on the detections' spread (a wall's fit, others' references): room returns
-    plane: 2.0                          # (mixed surfaces, walls cut short) miss 2-4 times more
-    corner: 3.0
-    edge: 3.0
-    cylinder: 3.0
+  sigma_scale:                          # factors on the detections' standard deviations (a wall's
+    plane: {range: 2.0, azimuth: 1.0, azimuth_grows_from_cm: 42}   # fit, the others' references),
+    corner: 0.6                         # from benchmarks/spread.py: a wall's azimuth factor grows as
+    edge: 3.0                           # the range squared beyond 42 cm (docs/mapping.md, Covariances)
+    cylinder: 1.0
 
 mapping:
   mode: slam                            # slam: pose and map in one filter; known: poses given

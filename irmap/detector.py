@@ -48,10 +48,35 @@ from .protocol import Grid, Lab, ProtocolConfig
 from .references import ReferenceLibrary
 from .segmentation import Return, returns
 
-__all__ = ["Variant", "Detector", "variant_references", "RoomDetection", "detect_stream", "near_limit"]
+__all__ = ["Variant", "Detector", "Spread", "variant_references", "RoomDetection", "detect_stream", "near_limit"]
 
 _SINGLE_TYPES = ("plane", "edge", "cylinder")
 _PLANE, _CYLINDER = TARGET_TYPES.index("plane"), TARGET_TYPES.index("cylinder")
+
+
+@dataclass(frozen=True)
+class Spread:
+    """How far a type's detections in a room miss, against what their fit or references say:
+    factors on the standard deviations of the range and of the azimuth. Beyond
+    ``grows_from_m`` the azimuth's factor grows as the square of the range (a room's surfaces
+    differ from the references by a roughly fixed amount of light, against a hump whose height
+    falls with the range squared, so they move its fit by an angle that grows as much)."""
+
+    range: float = 1.0
+    azimuth: float = 1.0
+    grows_from_m: float = math.inf
+
+    def factors(self, range_m: float) -> np.ndarray:
+        """(2,) the factors on (range, azimuth) standard deviations at ``range_m``."""
+        growth = (range_m / self.grows_from_m) ** 2 if math.isfinite(range_m) else 1.0
+        return np.array([self.range, self.azimuth * max(1.0, growth)])
+
+    def apply(self, covariance: np.ndarray, range_m: float) -> np.ndarray:
+        """``covariance`` (2, 2) of (range, azimuth) with the factors applied: F C F, F diagonal."""
+        f = self.factors(range_m)
+        return covariance * np.outer(f, f)
+
+
 _GAP_SHRINK = 16.0        # leave-one-out over in-grid variance: the gap doubled, error ~ gap^2, variance ~ gap^4
 
 
@@ -141,15 +166,16 @@ class Detector:
     rms_v, rms_fraction : a fit whose residual RMS exceeds ``rms_v + rms_fraction * peak`` is
         undecided (it explains the return no better than a neighbour or a mixed surface would);
         below it, the covariance grows as the residual nears it (:func:`near_limit`)
-    sigma_scale : type -> factor on the detections' standard deviations (each fit's own, for
-        planes that fit; the references' leave-one-out spread, for the others; either with
-        the floors of a face cut short): a room's returns (surfaces that mix materials, walls
-        cut short) miss more than either says
+    spread : type -> :class:`Spread` (or one factor for both of range and azimuth) on the
+        detections' standard deviations (each fit's own, for planes that fit; the references'
+        leave-one-out spread, for the others; either with the floors of a face cut short): a
+        room's returns (surfaces that mix materials, walls cut short, far ones) miss more, or
+        less, than either says
     """
 
     def __init__(self, libraries: dict[Variant, ReferenceLibrary], floor_v: float, prominence_v: float,
                  max_parallax_rad: float, min_peak_v: float = 0.5, rms_v: float = 0.03, rms_fraction: float = 0.01,
-                 sigma_scale: dict | None = None):
+                 spread: dict | None = None):
         self.libraries = libraries
         self.method = TemplateFit()
         self.calibrations: dict[Variant, Calibration] = {v: calibrate(self.method, lib) for v, lib in libraries.items()}
@@ -162,15 +188,21 @@ class Detector:
         self.min_peak_v = min_peak_v
         self.rms_v = rms_v
         self.rms_fraction = rms_fraction
-        self.sigma_scale = {t: 1.0 for t in TARGET_TYPES} | dict(sigma_scale or {})
+        self.spread = {t: Spread() for t in TARGET_TYPES} | {
+            t: v if isinstance(v, Spread) else Spread(float(v), float(v)) for t, v in (spread or {}).items()}
         self.cliff_fraction = 0.15               # a wall's end is a cliff if 4 deg inside it reads this much of its peak
         self.cliff_bearing_var_rad2 = math.radians(0.5) ** 2
+        # ... and reads at least this much there: a wall fading out of reach at a slant falls off
+        # as steeply, but from little light (the rooms' such ends read 0.11-0.24 V there, their
+        # true cliffs 0.30 V and more), and its edge would be a phantom
+        self.cliff_min_v = 0.25
         # a face cut short: between two cliffs less than narrow_face_rad apart (narrower than
         # the beam: the room's 40 cm pillar face from 70 cm, not from 38), or with the normal
         # within cut_short_margin_rad of a cliff or beyond it. No reference has it: its fit's
         # bearing is pulled towards the visible part, and a narrow face's range is long (the
         # beam's light off the face is missing). Noise-free, from 70 cm: up to 2.4 deg and 0.8 cm,
-        # which these floors cover at 1.6 sigma with the plane's sigma_scale of 2
+        # which these floors cover within a sigma with the rooms' spread of a plane (2 on the
+        # range; on the azimuth 1, grown to 2.8 at 70 cm)
         self.cut_short_margin_rad = math.radians(10.0)
         self.narrow_face_rad = math.radians(45.0)
         self.cut_short_azimuth_var_rad2 = math.radians(1.5) ** 2
@@ -202,8 +234,8 @@ class Detector:
         out = [d for d in singles if d is not None]
         out += self._corners(angles_rad, scan_v, rets, singles, circular)
         out += ends
-        return [dataclasses.replace(d, covariance=d.covariance * self.sigma_scale[d.type] ** 2)
-                if d.type in self.sigma_scale else d for d in out]
+        return [dataclasses.replace(d, covariance=self.spread[d.type].apply(d.covariance, d.range_m))
+                if d.type in self.spread else d for d in out]
 
     # -- edges: where a wall stops short -------------------------------------------------------
     def _cut_short(self, wall: RoomDetection, cliffs: list) -> RoomDetection:
@@ -245,7 +277,7 @@ class Detector:
                 idx = [i % p for i in idx]
                 v = scan_v[k]
                 level = float(v[idx[0]])
-                if level < self.cliff_fraction * h.height_v:
+                if level < max(self.cliff_fraction * h.height_v, self.cliff_min_v):
                     break                       # a gentle fall-off: the wall goes on beyond reach
                 for a, b in zip(idx[:-1], idx[1:]):
                     if v[a] >= 0.5 * level > v[b]:

@@ -14,6 +14,7 @@ import json
 import math
 import tempfile
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from irmap_robot.sensor import SensorConfig, load_sensor_config
 from irmap_robot.simulator import ScanReading
 from irmap_robot.world import TARGET_TYPES, TargetSet, World, load_targets, world_from_config
 
-from .detector import Detector, RoomDetection, Variant, detect_stream, variant_references
+from .detector import Detector, RoomDetection, Spread, Variant, detect_stream, variant_references
 from .mapper import LandmarkEstimate, Mapper, Observation
 from .measurement import point_inverse
 from .protocol import Grid, ProtocolConfig, load_protocol_config
@@ -277,7 +278,7 @@ def load_session(path, overrides: list[str] | None = None, files: dict | None = 
             variants += [Variant(name, cyl_radius, math.radians(x)) for x in turns if x != 0]
             v.done()
         sc = ref.section("sigma_scale", None)          # absent (older logs): the references' own spread
-        sigma_scale = {t: sc.number(t, 1.0, minimum=0.1, maximum=100.0) for t in TARGET_TYPES}
+        sigma_scale = {t: _spread(sc, t) for t in TARGET_TYPES}
         sc.done()
         ref.done()
         m = root.section("mapping")
@@ -302,6 +303,19 @@ def load_session(path, overrides: list[str] | None = None, files: dict | None = 
     if world is not None:
         _check_trajectory(cfg, root)
     return cfg
+
+
+def _spread(sc: Section, t: str) -> Spread:
+    """A type's ``sigma_scale``: one factor, or {range, azimuth, azimuth_grows_from_cm}."""
+    if not isinstance(sc.raw(t, 1.0), Mapping):
+        k = sc.number(t, 1.0, minimum=0.1, maximum=100.0)
+        return Spread(k, k)
+    f = sc.section(t)
+    grows = f.length("azimuth_grows_from_cm", minimum=1.0) if f.has("azimuth_grows_from_cm") else math.inf
+    out = Spread(f.number("range", 1.0, minimum=0.1, maximum=100.0), f.number("azimuth", 1.0, minimum=0.1, maximum=100.0),
+                 grows)
+    f.done()
+    return out
 
 
 def _check_trajectory(cfg: SessionConfig, root: Section) -> None:
@@ -404,7 +418,7 @@ def build_detector(cfg: SessionConfig, progress=None) -> Detector:
     floor = max(0.05, 5 * noise)
     closest = cfg.protocol.ref_start_m
     parallax = 2 * math.asin(min(1.0, 0.5 * cfg.sensor.separation_m / closest)) if cfg.n_sensors == 2 else 0.0
-    return Detector(libs, floor, 2 * floor, parallax, sigma_scale=cfg.sigma_scale)
+    return Detector(libs, floor, 2 * floor, parallax, spread=cfg.sigma_scale)
 
 
 # -- the session ---------------------------------------------------------------------------------

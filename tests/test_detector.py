@@ -1,7 +1,7 @@
 """The room detector on small simulated scenes: a wall, cylinders of two variants, a corner
 seen from inside, a pillar's face with its two cliff edges, a face cut short, an edge seen
 off its bisector, nothing in range, a pipe in front of a wall, and the covariance scaling
-(sigma_scale).
+(the spread: sigma_scale in the configs).
 
 Every scene is scanned a full turn on configs/room.yaml's table angles (1200 positions,
 circular) with the room's sensor pair; the pose given to the simulator is the table axis',
@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString, Point
 
-from irmap.detector import Detector, RoomDetection, Variant, near_limit
+from irmap.detector import Detector, RoomDetection, Spread, Variant, near_limit
 from irmap.session import build_detector, load_session
 from irmap_robot.angles import difference
 from irmap_robot.config import default_config_path
@@ -176,10 +176,24 @@ def test_a_face_narrower_than_the_beam_gives_a_loose_bearing_and_range(cfg, det,
     found = detect(cfg, det, cfg.world, (3.60, y_m, math.pi / 2), seed)
     faces = [d for d in of_type(found, "plane") if abs(math.degrees(difference(d.azimuth_rad, math.pi / 2))) < 10]
     assert len(faces) == 1
-    f, scale = faces[0], det.sigma_scale["plane"]
+    f = faces[0]
     assert f.range_m == pytest.approx(0.70, abs=0.01)
-    assert math.sqrt(f.covariance[1, 1]) >= math.radians(1.5) * scale - 1e-12
-    assert math.sqrt(f.covariance[0, 0]) >= 0.005 * scale - 1e-12
+    range_k, azimuth_k = det.spread["plane"].factors(f.range_m)
+    assert math.sqrt(f.covariance[1, 1]) >= math.radians(1.5) * azimuth_k - 1e-12
+    assert math.sqrt(f.covariance[0, 0]) >= 0.005 * range_k - 1e-12
+
+
+@pytest.mark.parametrize("material", ["white_paint", "wood"])
+@pytest.mark.parametrize("distance_m", [0.6, 0.7])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_long_wall_fading_out_of_reach_ends_in_no_edge(cfg, det, material, distance_m, seed):
+    """A 6 m wall 60 or 70 cm away goes on beyond reach at both ends: its return falls off at a
+    slant, as steeply as off a cliff for the first test, but from a quarter of a volt or less,
+    so no edge is made of it (without the floor, 1 or 2 phantom edges in most of these scans)."""
+    v = scan(cfg, wall(cfg.targets.materials[material], 0.0, distance_m, length_m=6.0), (0.0, 0.0, 0.0), seed=seed)
+    found = det.detect(cfg.scan.angles_rad(), v, True)
+    assert len(of_type(found, "plane")) == 1 and not of_type(found, "edge")
+    assert det.cliff_min_v == 0.25
 
 
 @pytest.mark.parametrize("y_m", [1.20, 1.40, 1.60])
@@ -192,7 +206,7 @@ def test_a_face_wider_than_the_beam_keeps_its_bearing_unless_its_normal_nears_an
     assert faces[0].range_m == pytest.approx(0.38, abs=0.002)
     assert abs(math.degrees(difference(faces[0].azimuth_rad, math.pi / 2))) < 0.1
     sd_deg = math.degrees(math.sqrt(faces[0].covariance[1, 1]))
-    assert sd_deg >= 1.5 * det.sigma_scale["plane"] - 1e-9 if y_m != 1.40 else sd_deg < 0.2
+    assert sd_deg >= 1.5 * det.spread["plane"].factors(0.38)[1] - 1e-9 if y_m != 1.40 else sd_deg < 0.2
 
 
 def test_a_wall_beside_a_door_of_another_material_is_trusted_as_its_references_are(cfg, det):
@@ -213,8 +227,8 @@ def test_a_wall_beside_a_door_of_another_material_is_trusted_as_its_references_a
     cal = det.calibrations[Variant("white_paint", 0.048)]
     limit = det.rms_v + det.rms_fraction * d.peak_v
     loo = np.diag([cal.range_var_m2[0], cal.azimuth_var_rad2[0]])
-    np.testing.assert_allclose(d.covariance, loo * near_limit(d.fit_rms_v, limit) * det.sigma_scale["plane"] ** 2,
-                               rtol=1e-12)
+    f = det.spread["plane"].factors(d.range_m)
+    np.testing.assert_allclose(d.covariance, loo * near_limit(d.fit_rms_v, limit) * np.outer(f, f), rtol=1e-12)
     assert abs(err) < 3 * math.sqrt(d.covariance[1, 1])
 
 
@@ -247,10 +261,11 @@ def test_a_pipe_before_a_wall_once_undecided_is_a_cylinder_at_its_surface(cfg, d
     assert abs(math.degrees(difference(d.azimuth_rad, math.radians(bearing_deg)))) < 0.3
     assert d.variant == "aluminium/r2.5cm" and d.radius_m == 0.025
     assert int(np.argmax(d.posterior)) == TARGET_TYPES.index("cylinder")
-    # at least the references' leave-one-out spread (times sigma_scale), however well it fitted
+    # at least the references' leave-one-out spread (times the spread's factors), however well it fitted
     cal = det.calibrations[Variant("aluminium", 0.025)]
     k = TARGET_TYPES.index("cylinder")
-    assert d.covariance[0, 0] >= 9.0 * cal.range_var_m2[k] and d.covariance[1, 1] >= 9.0 * cal.azimuth_var_rad2[k]
+    f = det.spread["cylinder"].factors(d.range_m) ** 2
+    assert d.covariance[0, 0] >= f[0] * cal.range_var_m2[k] and d.covariance[1, 1] >= f[1] * cal.azimuth_var_rad2[k]
 
 
 def test_a_pipe_beyond_the_references_before_a_wall_stays_undecided(cfg, det):
@@ -329,18 +344,32 @@ def test_a_scan_holding_nan_or_inf_is_refused(cfg, det, bad):
         det.detect(cfg.scan.angles_rad(), v, True)
 
 
-# -- 6. sigma_scale ----------------------------------------------------------------------------
-def test_sigma_scale_multiplies_each_types_covariance_by_its_square(cfg, det):
-    assert det.sigma_scale == cfg.sigma_scale == {"plane": 2.0, "corner": 3.0, "edge": 3.0, "cylinder": 3.0}
+# -- 6. spread (sigma_scale) -------------------------------------------------------------------
+def test_a_spread_scales_range_and_azimuth_and_grows_the_azimuth_with_the_range_squared():
+    s = Spread(2.0, 1.0, 0.42)
+    np.testing.assert_array_equal(s.factors(0.30), [2.0, 1.0])      # within 42 cm: as given
+    np.testing.assert_array_equal(s.factors(0.42), [2.0, 1.0])
+    np.testing.assert_allclose(s.factors(0.84), [2.0, 4.0])         # twice as far: four times
+    np.testing.assert_array_equal(s.factors(float("nan")), [2.0, 1.0])
+    np.testing.assert_array_equal(Spread(3.0, 3.0).factors(5.0), [3.0, 3.0])
+    c = np.array([[4.0, 1.0], [1.0, 9.0]])
+    np.testing.assert_allclose(s.apply(c, 0.84), [[16.0, 8.0], [8.0, 144.0]])   # F C F
+
+
+def test_the_spread_multiplies_each_types_covariance_as_its_factors_say(cfg, det):
+    assert det.spread == cfg.sigma_scale == {"plane": Spread(2.0, 1.0, 0.42), "corner": Spread(0.6, 0.6),
+                                             "edge": Spread(3.0, 3.0), "cylinder": Spread(1.0, 1.0)}
     unit = copy.copy(det)
-    unit.sigma_scale = {t: 1.0 for t in TARGET_TYPES}
-    plane2 = Detector(det.libraries, det.floor_v, det.prominence_v, det.max_parallax_rad, sigma_scale={"plane": 2})
-    assert plane2.sigma_scale == {"plane": 2, "corner": 1.0, "edge": 1.0, "cylinder": 1.0}
+    unit.spread = {t: Spread() for t in TARGET_TYPES}
+    plane2 = Detector(det.libraries, det.floor_v, det.prominence_v, det.max_parallax_rad, spread={"plane": 2})
+    assert plane2.spread == {"plane": Spread(2.0, 2.0), "corner": Spread(), "edge": Spread(), "cylinder": Spread()}
     angles = cfg.scan.angles_rad()
-    v = scan(cfg, cfg.world, (2.75, 0.82, 0.0), seed=6)   # the pillar: planes and cliff edges
-    a, b, c = (d.detect(angles, v, True) for d in (unit, plane2, det))
+    pillar = scan(cfg, cfg.world, (2.75, 0.82, 0.0), seed=6)   # planes and cliff edges
+    far = scan(cfg, wall(cfg.targets.materials["white_paint"], 30.0, 0.60), (0.0, 0.0, 0.0), seed=6)
+    a, b, c = ([x for v in (pillar, far) for x in d.detect(angles, v, True)] for d in (unit, plane2, det))
     assert [d.type for d in a] == [d.type for d in b] == [d.type for d in c]
     assert {"plane", "edge"} <= {d.type for d in a}
+    assert any(d.type == "plane" and d.range_m > 0.5 for d in a)       # one whose azimuth's factor grows
     for x, y, z in zip(a, b, c):
         assert (x.range_m, x.azimuth_rad) == (y.range_m, y.azimuth_rad) or x.type == "undecided"
         np.testing.assert_array_equal(x.posterior, y.posterior)
@@ -348,7 +377,8 @@ def test_sigma_scale_multiplies_each_types_covariance_by_its_square(cfg, det):
             continue
         k = {"plane": 4.0}.get(x.type, 1.0)
         np.testing.assert_array_equal(y.covariance, k * x.covariance)
-        np.testing.assert_allclose(z.covariance, cfg.sigma_scale[x.type] ** 2 * x.covariance, rtol=1e-12)
+        f = cfg.sigma_scale[x.type].factors(x.range_m)
+        np.testing.assert_allclose(z.covariance, x.covariance * np.outer(f, f), rtol=1e-12)
 
 
 # -- 7. variants ---------------------------------------------------------------------------------

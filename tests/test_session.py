@@ -16,12 +16,14 @@ import pytest
 import yaml
 
 from irmap.cli import main
+from irmap.detector import Spread
 from irmap.export import occupancy, read_json, read_nav2
 from irmap.metrics import wall_error
 from irmap.session import build_detector, load_session, plan, replay, run, session_metrics, single_detections
 from irmap.sessionlog import Skipped
 from irmap_robot.config import ConfigError, default_config_path
 from irmap_robot.rig import compose
+from irmap_robot.world import TARGET_TYPES
 
 ROOM = default_config_path("room.yaml")
 SHORT = "trajectory.waypoints_cm=[[200, 40], [360, 40], [360, 120]]"      # along y = 40, then up x = 360
@@ -77,11 +79,22 @@ def config_error(overrides) -> str:
     (["trajectory.waypoints_cm=[[40, 140], [320, 140]]"], ["the leg from (40, 140) to (320, 140) cm runs through"]),
     (["trajectory.waypoints_cm=[[200, 80], [40, 80]]"], ["the leg from (40, 40) to (200, 80) cm runs through"]),  # a leg
     (["robot.start.position_cm=[40, 5]"], ["robot.start", "unreachable"]),
+    (["references.sigma_scale.plane.azimth=1"], ["references.sigma_scale.plane.azimth: unknown key"]),
+    (["references.sigma_scale.plane.range=-2"], ["references.sigma_scale.plane.range", ">= 0.1"]),
+    (["references.sigma_scale.edge=big"], ["references.sigma_scale.edge", "expected a number", "'big'"]),
 ])
 def test_a_bad_session_config_is_one_line_naming_the_key(overrides, words):
     text = config_error(overrides)
     for w in words:
         assert w in text
+
+
+def test_a_types_spread_is_one_factor_or_its_range_and_azimuth_factors():
+    cfg = load_session(ROOM, ["references.sigma_scale.edge=2.5", "references.sigma_scale.corner={azimuth: 4}"])
+    assert cfg.sigma_scale["edge"] == Spread(2.5, 2.5)
+    assert cfg.sigma_scale["corner"] == Spread(1.0, 4.0)          # what is not given: 1, never growing
+    assert cfg.sigma_scale["plane"] == Spread(2.0, 1.0, 0.42)     # the shipped room's
+    assert load_session(ROOM, ["references.sigma_scale={}"]).sigma_scale == {t: Spread() for t in TARGET_TYPES}
 
 
 @pytest.mark.parametrize("start", [[270, 140], [450, 40]])
