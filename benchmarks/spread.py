@@ -9,9 +9,9 @@ pose. For each type and range band it prints the mean square of the range's and 
 azimuth's error over their standard deviations: 1 where the covariance is right, so its
 square root is the factor a type needs there. Then, for each type, how much of that error
 successive stops share: the correlation of one feature's normalised errors from one of its
-sightings to the next (0 for independent errors; near 1, and fusing more sightings does not
+sightings to the next, over the stops that saw it (0 for independent errors; near 1, and fusing more sightings does not
 shrink the error as the filter thinks it does). Detections more than 8 cm from every feature
-of their kind are left out (they are the precision's business, not the covariance's).
+of their type are left out (they are the precision's business, not the covariance's).
 """
 
 import argparse
@@ -31,15 +31,19 @@ MATCH_M = 0.08
 
 
 def error(truth, pose, offset_m, d) -> tuple[int, np.ndarray] | None:
-    """(index of the nearest feature of the detection's kind, (2,) detection minus that
-    feature's (range, azimuth) from ``pose``), or None if none is within ``MATCH_M``."""
+    """(index of the nearest feature of the detection's type, (2,) detection minus that
+    feature's (range, azimuth) from ``pose``), or None if none is within ``MATCH_M``. A
+    detection of the wrong type is left out: it is the type accuracy's business."""
     z = np.array([d.range_m, d.azimuth_rad])
     if d.type == "plane":
         expected = [wall_h(pose, (w.rho_m, w.phi_rad), offset_m) for w in truth.walls]
     else:
-        expected = [point_h(pose, p.position_m, offset_m) - (p.radius_m, 0.0) for p in truth.points]
+        expected = [point_h(pose, p.position_m, offset_m) - (p.radius_m, 0.0) if p.type == d.type else None
+                    for p in truth.points]
     best = None
     for i, h in enumerate(expected):
+        if h is None:                                # a feature of another type
+            continue
         e = np.array([z[0] - h[0], wrap(z[1] - h[1])])
         miss = abs(e[0]) + abs(e[1]) * d.range_m
         if best is None or miss < best[0]:

@@ -66,6 +66,10 @@ class Spread:
     azimuth: float = 1.0
     grows_from_m: float = math.inf
 
+    def __post_init__(self):
+        if not (self.range > 0 and self.azimuth > 0 and self.grows_from_m > 0):
+            raise ValueError(f"a spread's factors and its range must be positive, not {self}")
+
     def factors(self, range_m: float) -> np.ndarray:
         """(2,) the factors on (range, azimuth) standard deviations at ``range_m``."""
         growth = (range_m / self.grows_from_m) ** 2 if math.isfinite(range_m) else 1.0
@@ -192,9 +196,10 @@ class Detector:
             t: v if isinstance(v, Spread) else Spread(float(v), float(v)) for t, v in (spread or {}).items()}
         self.cliff_fraction = 0.15               # a wall's end is a cliff if 4 deg inside it reads this much of its peak
         self.cliff_bearing_var_rad2 = math.radians(0.5) ** 2
-        # ... and reads at least this much there: a wall fading out of reach at a slant falls off
-        # as steeply, but from little light (the rooms' such ends read 0.11-0.24 V there, their
-        # true cliffs 0.30 V and more), and its edge would be a phantom
+        # ... and its edge is made only where it reads at least this much there: a wall fading out
+        # of reach at a slant falls off as steeply, but from little light (the rooms' such ends
+        # read 0.11-0.24 V there, their true cliffs 0.30 V and more), and its edge would be a
+        # phantom. A faint end still makes its face cut short (a dark face's ends are faint too).
         self.cliff_min_v = 0.25
         # a face cut short: between two cliffs less than narrow_face_rad apart (narrower than
         # the beam: the room's 40 cm pillar face from 70 cm, not from 38), or with the normal
@@ -228,7 +233,7 @@ class Detector:
         for k, (r, d) in enumerate(zip(rets, singles)):
             if d is not None and d.type == "plane":
                 found = self._cliff_edges(angles_rad, scan_v, r, d, circular)
-                ends += [edge for _, _, edge in found]
+                ends += [edge for _, _, edge in found if edge is not None]
                 if found:
                     singles[k] = self._cut_short(d, found)
         out = [d for d in singles if d is not None]
@@ -259,14 +264,15 @@ class Detector:
         edge's bearing from the table's axis (their parallax cancels), and the wall's line at
         that bearing its range. Returns (inward, bearing_rad, edge detection) for each end
         found: inward is +1 at the end of lower table angles (the face lies above the
-        bearing), -1 at the other."""
+        bearing), -1 at the other; the detection is None where the end reads below
+        ``cliff_min_v`` (the face is still cut short there, but its edge may be a phantom)."""
         p = scan_v.shape[1]
         step = float(angles_rad[1] - angles_rad[0])
         n_in = max(2, int(round(math.radians(4.0) / step)))
         out = []
         for side in ("lo", "hi"):
             inward = 1 if side == "lo" else -1
-            bearings = []
+            bearings, faint = [], False
             for k, h in enumerate(ret.humps):
                 end, valley = (h.lo, h.lo_valley) if side == "lo" else (h.hi, h.hi_valley)
                 if valley:
@@ -277,8 +283,9 @@ class Detector:
                 idx = [i % p for i in idx]
                 v = scan_v[k]
                 level = float(v[idx[0]])
-                if level < max(self.cliff_fraction * h.height_v, self.cliff_min_v):
+                if level < self.cliff_fraction * h.height_v:
                     break                       # a gentle fall-off: the wall goes on beyond reach
+                faint |= level < self.cliff_min_v
                 for a, b in zip(idx[:-1], idx[1:]):
                     if v[a] >= 0.5 * level > v[b]:
                         frac = (v[a] - 0.5 * level) / (v[a] - v[b])
@@ -296,8 +303,9 @@ class Detector:
             t = math.tan(difference(beta, wall.azimuth_rad))
             wall_var = self.calibrations[self._variants[wall.variant]].range_var_m2[_PLANE]   # the references'
             var_r = wall_var / c ** 2 + (r * t) ** 2 * self.cliff_bearing_var_rad2
-            out.append((inward, beta, RoomDetection("edge", r, wrap(beta), np.array([0.05, 0.0, 0.9, 0.05]),
-                                                     np.diag([var_r, self.cliff_bearing_var_rad2]), wall.variant, 0.0)))
+            edge = None if faint else RoomDetection("edge", r, wrap(beta), np.array([0.05, 0.0, 0.9, 0.05]),
+                                                    np.diag([var_r, self.cliff_bearing_var_rad2]), wall.variant, 0.0)
+            out.append((inward, beta, edge))
         return out
 
     # -- one return ---------------------------------------------------------------------

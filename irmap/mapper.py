@@ -479,8 +479,9 @@ class Mapper:
                 post = q / q.sum()
             out.append(LandmarkEstimate(lm.id, lm.type, mean, cov, lm.sightings, lm.sightings >= self.confirm_after,
                                         extent, lm.radius_m, post))
-        walls = [(w, lm.extent.values) for w, lm in zip(out, self.landmarks)
-                 if w.type == "plane" and w.confirmed and len(lm.extent)]
+        # walls first: an edge inside a merged wall's feet is inside the wall
+        feet = self._one_line_once(out, {lm.id: lm.extent.values for lm in self.landmarks if lm.type == "plane"})
+        walls = [(w, feet[w.id]) for w in out if w.type == "plane" and w.confirmed and len(feet[w.id])]
         for lm in out:
             if lm.type == "edge" and lm.confirmed and any(_inside_wall(lm.mean, w, seen) for w, seen in walls):
                 lm.confirmed = False
@@ -498,31 +499,37 @@ class Mapper:
                     if float(d @ np.linalg.solve(a.covariance + b.covariance, d)) <= self.new_gate:
                         a.confirmed = False
                         break
-        self._one_line_once(out)
         return [lm for lm in out if lm.confirmed] if confirmed_only else out
 
-    def _one_line_once(self, out: list[LandmarkEstimate]) -> None:
-        """Two confirmed walls whose lines the new-landmark gate cannot tell apart are one line
-        seen twice (its sightings straddled the gate after a drift of the heading): the map keeps
-        the one seen more often, with the extent of both."""
+    def _one_line_once(self, out: list[LandmarkEstimate], feet: dict) -> dict:
+        """Two confirmed walls of ``out`` whose lines the new-landmark gate cannot tell apart are
+        one line seen twice (its sightings straddled the gate): the map keeps the one seen more
+        often, with the extent of both. ``feet``: wall id -> positions along its line of its
+        sightings (as ``extent_m`` measures them); returns the same with each kept wall's holding
+        the feet of the walls merged into it."""
+        feet = dict(feet)
         walls = sorted((lm for lm in out if lm.confirmed and lm.type == "plane"), key=lambda lm: -lm.sightings)
         for i, b in enumerate(walls):
             for a in walls[:i]:
                 if not a.confirmed:
                     continue
-                rho, phi, extent = b.mean[0], b.mean[1], b.extent_m
-                if abs(wrap(phi - a.mean[1])) > math.pi / 2:           # the same line, written the other way
-                    rho, phi = -rho, phi + math.pi
-                    extent = None if extent is None else (-extent[1], -extent[0])
+                rho, phi, cov, extent, along = b.mean[0], b.mean[1], b.covariance, b.extent_m, feet[b.id]
+                if abs(wrap(phi - a.mean[1])) > math.pi / 2:           # the same line, written the other way:
+                    rho, phi = -rho, phi + math.pi                    # (-rho, phi + pi), whose rho-phi
+                    cov = cov * np.array([[1.0, -1.0], [-1.0, 1.0]])   # covariance changes sign, and so
+                    extent = None if extent is None else (-extent[1], -extent[0])   # does "along"
+                    along = -along
                 d = np.array([rho - a.mean[0], wrap(phi - a.mean[1])])
                 if abs(d[0]) > _SAME_LINE_M or abs(d[1]) > _SAME_LINE_RAD:
                     continue
-                if float(d @ np.linalg.solve(a.covariance + b.covariance, d)) <= self.new_gate:
+                if float(d @ np.linalg.solve(a.covariance + cov, d)) <= self.new_gate:
                     b.confirmed = False
+                    feet[a.id] = np.concatenate([feet[a.id], along])
                     if extent is not None:
                         a.extent_m = extent if a.extent_m is None else (min(a.extent_m[0], extent[0]),
                                                                          max(a.extent_m[1], extent[1]))
                     break
+        return feet
 
 
 _SAME_POINT_M = 0.25      # farther apart than this, two points are never one landmark seen twice

@@ -307,7 +307,10 @@ def load_session(path, overrides: list[str] | None = None, files: dict | None = 
 
 def _spread(sc: Section, t: str) -> Spread:
     """A type's ``sigma_scale``: one factor, or {range, azimuth, azimuth_grows_from_cm}."""
-    if not isinstance(sc.raw(t, 1.0), Mapping):
+    value = sc.raw(t, 1.0)
+    if not isinstance(value, (Mapping, int, float)) or isinstance(value, bool):
+        raise sc.error(t, f"expected a number or {{range, azimuth, azimuth_grows_from_cm}}, got {value!r}")
+    if not isinstance(value, Mapping):
         k = sc.number(t, 1.0, minimum=0.1, maximum=100.0)
         return Spread(k, k)
     f = sc.section(t)

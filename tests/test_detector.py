@@ -193,7 +193,18 @@ def test_a_long_wall_fading_out_of_reach_ends_in_no_edge(cfg, det, material, dis
     v = scan(cfg, wall(cfg.targets.materials[material], 0.0, distance_m, length_m=6.0), (0.0, 0.0, 0.0), seed=seed)
     found = det.detect(cfg.scan.angles_rad(), v, True)
     assert len(of_type(found, "plane")) == 1 and not of_type(found, "edge")
-    assert det.cliff_min_v == 0.25
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_dark_face_whose_ends_are_too_faint_for_edges_is_still_cut_short(cfg, det, seed):
+    """A 40 cm wooden face 70 cm away: its ends read under the cliff floor, so they make no
+    edges, but the face is narrower than the beam all the same, and keeps the loose bearing."""
+    w = World.from_shapes([(LineString([(-0.2, 0.70), (0.2, 0.70)]), cfg.targets.materials["wood"])])
+    found = detect(cfg, det, w, (0.0, 0.0, 0.0), seed)
+    faces = of_type(found, "plane")
+    assert len(faces) == 1 and not of_type(found, "edge")
+    assert faces[0].range_m == pytest.approx(0.70, abs=0.01)
+    assert math.sqrt(faces[0].covariance[1, 1]) >= math.radians(1.5) * det.spread["plane"].factors(0.70)[1] - 1e-12
 
 
 @pytest.mark.parametrize("y_m", [1.20, 1.40, 1.60])
@@ -354,6 +365,9 @@ def test_a_spread_scales_range_and_azimuth_and_grows_the_azimuth_with_the_range_
     np.testing.assert_array_equal(Spread(3.0, 3.0).factors(5.0), [3.0, 3.0])
     c = np.array([[4.0, 1.0], [1.0, 9.0]])
     np.testing.assert_allclose(s.apply(c, 0.84), [[16.0, 8.0], [8.0, 144.0]])   # F C F
+    for bad in ((0.0, 1.0), (1.0, -2.0), (1.0, 1.0, 0.0)):
+        with pytest.raises(ValueError, match="must be positive"):
+            Spread(*bad)
 
 
 def test_the_spread_multiplies_each_types_covariance_as_its_factors_say(cfg, det):

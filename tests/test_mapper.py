@@ -198,14 +198,44 @@ def test_two_walls_the_new_gate_cannot_tell_apart_are_one_line_on_the_map():
     assert walls[0].sightings == 5
     lo, hi = walls[0].extent_m                          # along the line: -x sin(phi) + y cos(phi) = -x
     assert lo == pytest.approx(-2.0, abs=0.01) and hi == pytest.approx(0.0, abs=1e-9)
-    # the same wall, its second landmark written (-rho, phi + pi): still one line
-    m2 = Mapper("known", confirm_after=1)
-    for x in (0.0, 0.5, 1.0):
-        m2.set_pose((x, 0.5, 0.0))
-        m2.update([Observation("plane", *mm.wall_h((x, 0.5, 0.0), (1.0, math.pi / 2)), r)])
-    m2.set_pose((0.0, 0.5, 0.0))
-    m2._add("plane", 0.0, mm.wall_h((0.0, 0.5, 0.0), (-1.001, -math.pi / 2 + math.radians(0.3))), r)
-    assert len(m2.estimates()) == 1 and len(m2.estimates(confirmed_only=False)) == 2
+
+
+def test_a_wall_written_the_other_way_is_compared_in_the_same_form_covariance_and_all():
+    """(-rho, phi + pi) is the same line as (rho, phi): its rho-phi covariance changes sign with
+    rho, and so do the positions along it. b's difference from a lies along b's correlation
+    once b is turned, so the two are one line; left unturned, 2,000 apart."""
+    from irmap.mapper import LandmarkEstimate
+    m = Mapper("known")
+    a = LandmarkEstimate(0, "plane", np.array([1.0, math.pi / 2]), np.diag([1e-8, 1e-8]), 9, True, (-1.0, 0.0))
+    turned = np.array([[1e-4, -0.999e-4], [-0.999e-4, 1e-4]])     # b as stored: (-rho, phi + pi)
+    b = LandmarkEstimate(1, "plane", np.array([-1.01, -math.pi / 2 + 0.01]), turned, 4, True, (0.5, 1.5))
+    feet = m._one_line_once([a, b], {0: np.array([-1.0, 0.0]), 1: np.array([0.5, 1.5])})
+    assert (a.confirmed, b.confirmed) == (True, False)
+    assert a.extent_m == (-1.5, 0.0)
+    np.testing.assert_array_equal(feet[0], [-1.0, 0.0, -0.5, -1.5])
+    c = LandmarkEstimate(2, "plane", np.array([-1.01, -math.pi / 2 - 0.01]), turned, 4, True, (0.5, 1.5))
+    m._one_line_once([a, c], {0: np.array([0.0]), 2: np.array([1.0])})
+    assert c.confirmed                                  # its difference runs across its correlation
+
+
+def test_an_edge_between_two_landmarks_of_one_wall_is_inside_the_merged_wall():
+    """The wall y = 1 seen from x = 0..1 m and, as a second landmark 0.2 deg off, from
+    x = 1.5..2 m; an 'edge' at x = 1.25 m, between them, is a change of surface on the one wall
+    the map shows, so it stays unconfirmed."""
+    m = Mapper("known", confirm_after=1)
+    r = np.diag([0.002 ** 2, math.radians(0.2) ** 2])
+    for x in np.linspace(0.0, 1.0, 5):
+        m.set_pose((x, 0.5, 0.0))
+        m.update([Observation("plane", *mm.wall_h((x, 0.5, 0.0), (1.0, math.pi / 2)), r)])
+    m.set_pose((1.5, 0.5, 0.0))
+    m._add("plane", 0.0, mm.wall_h((1.5, 0.5, 0.0), (1.001, math.pi / 2 + math.radians(0.2))), r)
+    for x in (1.75, 2.0):
+        m.set_pose((x, 0.5, 0.0))
+        m.update([Observation("plane", *mm.wall_h((x, 0.5, 0.0), (1.001, math.pi / 2 + math.radians(0.2))), r)])
+    m.set_pose((1.25, 0.5, 0.0))
+    m._add("edge", 0.0, mm.point_h((1.25, 0.5, 0.0), (1.25, 1.0)), r)
+    assert [lm.type for lm in m.estimates()] == ["plane"]
+    assert [lm.type for lm in m.estimates(confirmed_only=False)] == ["plane", "plane", "edge"]
 
 
 def test_the_factored_update_of_large_maps_equals_filterpys():

@@ -81,7 +81,8 @@ def config_error(overrides) -> str:
     (["robot.start.position_cm=[40, 5]"], ["robot.start", "unreachable"]),
     (["references.sigma_scale.plane.azimth=1"], ["references.sigma_scale.plane.azimth: unknown key"]),
     (["references.sigma_scale.plane.range=-2"], ["references.sigma_scale.plane.range", ">= 0.1"]),
-    (["references.sigma_scale.edge=big"], ["references.sigma_scale.edge", "expected a number", "'big'"]),
+    (["references.sigma_scale.edge=big"], ["references.sigma_scale.edge", "expected a number or {range, azimuth",
+                                            "'big'"]),
 ])
 def test_a_bad_session_config_is_one_line_naming_the_key(overrides, words):
     text = config_error(overrides)
