@@ -513,21 +513,19 @@ class Mapper:
             for a in walls[:i]:
                 if not a.confirmed:
                     continue
-                rho, phi, cov, extent, along = b.mean[0], b.mean[1], b.covariance, b.extent_m, feet[b.id]
+                rho, phi, cov, along = b.mean[0], b.mean[1], b.covariance, feet[b.id]
                 if abs(wrap(phi - a.mean[1])) > math.pi / 2:           # the same line, written the other way:
                     rho, phi = -rho, phi + math.pi                    # (-rho, phi + pi), whose rho-phi
                     cov = cov * np.array([[1.0, -1.0], [-1.0, 1.0]])   # covariance changes sign, and so
-                    extent = None if extent is None else (-extent[1], -extent[0])   # does "along"
-                    along = -along
+                    along = -along                                    # does the position along it
                 d = np.array([rho - a.mean[0], wrap(phi - a.mean[1])])
                 if abs(d[0]) > _SAME_LINE_M or abs(d[1]) > _SAME_LINE_RAD:
                     continue
                 if float(d @ np.linalg.solve(a.covariance + cov, d)) <= self.new_gate:
                     b.confirmed = False
                     feet[a.id] = np.concatenate([feet[a.id], along])
-                    if extent is not None:
-                        a.extent_m = extent if a.extent_m is None else (min(a.extent_m[0], extent[0]),
-                                                                         max(a.extent_m[1], extent[1]))
+                    if feet[a.id].size:
+                        a.extent_m = (float(feet[a.id].min()), float(feet[a.id].max()))
                     break
         return feet
 

@@ -175,16 +175,22 @@ def test_two_points_the_new_gate_cannot_tell_apart_are_one_landmark_on_the_map()
     assert len(m.estimates(confirmed_only=False)) == 3
 
 
-def test_two_walls_the_new_gate_cannot_tell_apart_are_one_line_on_the_map():
-    """The wall y = 1 seen from x = 0..1 m, then a second landmark of it (made apart by hand,
-    0.2 deg and 1 mm off, as a heading's drift makes one) seen from x = 1.5..2 m: the map shows
-    the first, with both extents. A wall 5 cm off, or 1 deg off, stays a wall of its own, and
-    so does one written the other way round (rho < 0) when it is not the same line."""
+def wall_seen_from_0_to_1_m():
+    """A known-poses mapper (confirming at one sighting) that has seen the wall y = 1 from
+    (x, 0.5) for x = 0, 0.25 .. 1 m; and the detections' covariance."""
     m = Mapper("known", confirm_after=1)
     r = np.diag([0.002 ** 2, math.radians(0.2) ** 2])
     for x in np.linspace(0.0, 1.0, 5):
         m.set_pose((x, 0.5, 0.0))
         m.update([Observation("plane", *mm.wall_h((x, 0.5, 0.0), (1.0, math.pi / 2)), r)])
+    return m, r
+
+
+def test_two_walls_the_new_gate_cannot_tell_apart_are_one_line_on_the_map():
+    """The wall y = 1 seen from x = 0..1 m, then a second landmark of it (made apart by hand,
+    0.2 deg and 1 mm off, as a heading's drift makes one) seen from x = 1.5..2 m: the map shows
+    the first, with both extents. A wall 5 cm off, or 1 deg off, stays a wall of its own."""
+    m, r = wall_seen_from_0_to_1_m()
     m.set_pose((1.5, 0.5, 0.0))
     m._add("plane", 0.0, mm.wall_h((1.5, 0.5, 0.0), (1.001, math.pi / 2 + math.radians(0.2))), r)
     m._add("plane", 0.0, mm.wall_h((1.5, 0.5, 0.0), (1.05, math.pi / 2)), r)
@@ -222,11 +228,7 @@ def test_an_edge_between_two_landmarks_of_one_wall_is_inside_the_merged_wall():
     """The wall y = 1 seen from x = 0..1 m and, as a second landmark 0.2 deg off, from
     x = 1.5..2 m; an 'edge' at x = 1.25 m, between them, is a change of surface on the one wall
     the map shows, so it stays unconfirmed."""
-    m = Mapper("known", confirm_after=1)
-    r = np.diag([0.002 ** 2, math.radians(0.2) ** 2])
-    for x in np.linspace(0.0, 1.0, 5):
-        m.set_pose((x, 0.5, 0.0))
-        m.update([Observation("plane", *mm.wall_h((x, 0.5, 0.0), (1.0, math.pi / 2)), r)])
+    m, r = wall_seen_from_0_to_1_m()
     m.set_pose((1.5, 0.5, 0.0))
     m._add("plane", 0.0, mm.wall_h((1.5, 0.5, 0.0), (1.001, math.pi / 2 + math.radians(0.2))), r)
     for x in (1.75, 2.0):
