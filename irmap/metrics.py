@@ -15,6 +15,9 @@
   mean landmark NEES (2 dof: 2 expected); and the same errors for single detections, placed
   with the poses the mapper had when they came (what fusion is to beat: the same pose
   knowledge) and with the true poses (the detector's error alone).
+- An error with nothing to measure it on (no matched point landmark, no matched wall, no
+  matched single detection of that kind) is None, not 0: ``null`` in ``metrics.json`` and
+  ``n/a`` in the printed tables (:func:`format_metric`).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from irmap_robot.world import TARGET_TYPES, World
 from .mapper import LandmarkEstimate
 from .truth import Truth, TrueWall
 
-__all__ = ["evaluate", "in_reach", "wall_error"]
+__all__ = ["evaluate", "in_reach", "wall_error", "single_errors", "format_metric"]
 
 _MATCH_M = 0.05
 _MATCH_PHI_RAD = math.radians(5.0)
@@ -141,9 +144,9 @@ def evaluate(landmarks: list[LandmarkEstimate], truth: Truth, reach: dict, final
         "recall": (sum(k in matched for k in wanted) / len(wanted)) if wanted else 1.0,
         "precision": (tp / len(confirmed)) if confirmed else 1.0,
         "type_accuracy": (right_type / tp) if tp else 1.0,
-        "point_rmse_cm": _rms(point_err) * 100,
-        "wall_rho_mae_cm": _mean(rho_err) * 100,
-        "wall_phi_mae_deg": math.degrees(_mean(phi_err)),
+        "point_rmse_cm": _scaled(_rms(point_err), _cm),
+        "wall_rho_mae_cm": _scaled(_mean(rho_err), _cm),
+        "wall_phi_mae_deg": _scaled(_mean(phi_err), math.degrees),
         "missed": sorted(f"{k[0]} {k[1]}" for k in wanted if k not in matched),
         "landmark_nees_mean": float(np.mean(nees)) if nees else None,
     }
@@ -153,20 +156,21 @@ def evaluate(landmarks: list[LandmarkEstimate], truth: Truth, reach: dict, final
     for prefix, placed in (("single", single), ("single_true_pose", single_true_pose)):
         if placed is not None:
             point, rho, phi = single_errors(placed, truth)
-            out[f"{prefix}_point_rmse_cm"] = point * 100
-            out[f"{prefix}_wall_rho_mae_cm"] = rho * 100
-            out[f"{prefix}_wall_phi_mae_deg"] = math.degrees(phi)
+            out[f"{prefix}_point_rmse_cm"] = _scaled(point, _cm)
+            out[f"{prefix}_wall_rho_mae_cm"] = _scaled(rho, _cm)
+            out[f"{prefix}_wall_phi_mae_deg"] = _scaled(phi, math.degrees)
     return out
 
 
-def single_errors(single: list, truth: Truth) -> tuple[float, float, float]:
+def single_errors(single: list, truth: Truth) -> tuple[float | None, float | None, float | None]:
     """The errors of single detections ``(type, world position (2,) or (rho, phi))`` matched
     to the nearest true feature (as the map's landmarks are): points' RMS (m), walls' mean
-    rho (m) and phi (rad) errors."""
+    rho (m) and phi (rad) errors; None for a kind with no matched detection."""
     sp, sr, sphi = [], [], []
     for kind, value in single:
         if kind == "plane":
-            e = min((wall_error(value[0], value[1], w) for w in truth.walls), key=lambda e: e[0] + e[1])
+            e = min((wall_error(value[0], value[1], w) for w in truth.walls), key=lambda e: e[0] + e[1],
+                    default=(math.inf, math.inf))
             if e[0] <= _MATCH_M and e[1] <= _MATCH_PHI_RAD:
                 sr.append(e[0])
                 sphi.append(e[1])
@@ -177,9 +181,30 @@ def single_errors(single: list, truth: Truth) -> tuple[float, float, float]:
     return _rms(sp), _mean(sr), _mean(sphi)
 
 
-def _rms(v) -> float:
-    return float(math.sqrt(np.mean(np.square(v)))) if len(v) else 0.0
+def format_metric(value: float | None, unit: str = "", spec: str = ".2f") -> str:
+    """A metric as a printed table shows it: the value in ``spec`` and its unit, or ``n/a``
+    when it is None (nothing to measure it on).
+
+    >>> format_metric(1.234, "cm"), format_metric(None, "cm"), format_metric(0.5)
+    ('1.23 cm', 'n/a', '0.50')
+    """
+    if value is None:
+        return "n/a"
+    return f"{value:{spec}} {unit}" if unit else f"{value:{spec}}"
 
 
-def _mean(v) -> float:
-    return float(np.mean(v)) if len(v) else 0.0
+def _rms(v) -> float | None:
+    return float(math.sqrt(np.mean(np.square(v)))) if len(v) else None
+
+
+def _mean(v) -> float | None:
+    return float(np.mean(v)) if len(v) else None
+
+
+def _cm(value_m: float) -> float:
+    return value_m * 100
+
+
+def _scaled(value: float | None, unit) -> float | None:
+    """``unit(value)`` (metres to cm, radians to degrees), None staying None."""
+    return None if value is None else unit(value)

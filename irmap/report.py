@@ -14,6 +14,7 @@ from pathlib import Path
 from irmap_robot.world import TARGET_TYPES
 
 from . import export
+from .metrics import format_metric
 from .session import Step
 
 __all__ = ["write_map", "write_outputs", "summary"]
@@ -41,7 +42,8 @@ def write_outputs(out: Path, steps: list[Step], metrics: dict | None) -> list[Pa
 
 
 def summary(steps: list[Step], metrics: dict | None, seconds: float) -> str:
-    """The end-of-session table: poses, detections and landmarks per type, and the scores."""
+    """The end-of-session table: poses, detections and landmarks per type, and the scores
+    (``n/a`` for a figure that had nothing to measure it on: no matched point, no matched wall)."""
     det = Counter(d.type for s in steps for d in s.detections)
     lms = Counter(lm.type for lm in (steps[-1].landmarks if steps else []) if lm.confirmed)
     kinds = list(TARGET_TYPES)
@@ -51,22 +53,26 @@ def summary(steps: list[Step], metrics: dict | None, seconds: float) -> str:
              f"{'landmarks':<12}" + "".join(f"{lms.get(k, 0):>10}" for k in kinds) + f"{'':>10}"]
     if metrics:
         def pct(x):
-            return f"{100 * x:.1f} %"
+            return format_metric(None if x is None else 100 * x, "%", ".1f")
+
+        def cm(key):                   # an error figure: "n/a" when there was nothing to measure
+            return format_metric(metrics.get(key), "cm")
+
+        def deg(key):
+            return format_metric(metrics.get(key), "deg")
 
         lines += [
             "against the ground truth:",
             f"  recall {pct(metrics['recall'])} of {metrics['features_in_reach']} features in reach, "
             f"precision {pct(metrics['precision'])}, type accuracy {pct(metrics['type_accuracy'])}",
-            f"  points RMS {metrics['point_rmse_cm']:.2f} cm (single scans {metrics['single_point_rmse_cm']:.2f} cm), "
-            f"walls rho {metrics['wall_rho_mae_cm']:.2f} cm / phi {metrics['wall_phi_mae_deg']:.2f} deg "
-            f"(single scans {metrics['single_wall_rho_mae_cm']:.2f} cm / {metrics['single_wall_phi_mae_deg']:.2f} deg)",
-            f"  single scans placed with the true poses: points {metrics['single_true_pose_point_rmse_cm']:.2f} cm, "
-            f"walls {metrics['single_true_pose_wall_rho_mae_cm']:.2f} cm / "
-            f"{metrics['single_true_pose_wall_phi_mae_deg']:.2f} deg",
+            f"  points RMS {cm('point_rmse_cm')} (single scans {cm('single_point_rmse_cm')}), "
+            f"walls rho {cm('wall_rho_mae_cm')} / phi {deg('wall_phi_mae_deg')} "
+            f"(single scans {cm('single_wall_rho_mae_cm')} / {deg('single_wall_phi_mae_deg')})",
+            f"  single scans placed with the true poses: points {cm('single_true_pose_point_rmse_cm')}, "
+            f"walls {cm('single_true_pose_wall_rho_mae_cm')} / {deg('single_true_pose_wall_phi_mae_deg')}",
         ]
         if "final_pose_error_cm" in metrics:
             nees = metrics.get("pose_nees_mean")
-            lines.append(f"  final pose error {metrics['final_pose_error_cm']:.2f} cm, "
-                         f"{metrics['final_heading_error_deg']:.2f} deg"
+            lines.append(f"  final pose error {cm('final_pose_error_cm')}, {deg('final_heading_error_deg')}"
                          + (f"; mean pose NEES {nees:.2f} (3 expected)" if nees is not None else ""))
     return "\n".join(lines)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from irmap.mapper import LandmarkEstimate
-from irmap.metrics import evaluate, in_reach, single_errors, wall_error
+from irmap.metrics import evaluate, format_metric, in_reach, single_errors, wall_error
+from irmap.report import summary
 from irmap.session import load_session
 from irmap.truth import TrueWall
 from irmap_robot.config import default_config_path
@@ -168,7 +169,59 @@ def test_single_detections_errors_are_the_offsets_put_in(room):
     m = evaluate(perfect_map(t), t, everything(t), single=single, single_true_pose=single[:1])
     assert m["single_point_rmse_cm"] == pytest.approx(100 * point) and m["single_wall_rho_mae_cm"] == pytest.approx(2.0)
     assert m["single_true_pose_wall_rho_mae_cm"] == pytest.approx(1.0)
-    assert m["single_true_pose_point_rmse_cm"] == 0.0
+    assert m["single_true_pose_point_rmse_cm"] is None                # a wall's detection alone: no point to measure
+
+
+# -- nothing to measure: None, printed n/a --------------------------------------------------------
+ERROR_KEYS = [f"{prefix}{k}" for prefix in ("", "single_", "single_true_pose_")
+              for k in ("point_rmse_cm", "wall_rho_mae_cm", "wall_phi_mae_deg")]
+
+
+def walls_only(truth):
+    return [lm for lm in perfect_map(truth) if lm.type == "plane"]
+
+
+def test_a_map_with_walls_only_has_no_point_error_rather_than_zero(room):
+    t = room.truth
+    w = t.walls[0]
+    walls = [("plane", (w.rho_m + 0.01, w.phi_rad))]
+    m = evaluate(walls_only(t), t, everything(t), single=walls, single_true_pose=walls)
+    assert m["point_rmse_cm"] is None and m["single_point_rmse_cm"] is None and m["single_true_pose_point_rmse_cm"] is None
+    assert m["wall_rho_mae_cm"] == m["wall_phi_mae_deg"] == 0.0                # walls: measured, and exact
+    assert m["single_wall_rho_mae_cm"] == pytest.approx(1.0)
+    assert single_errors(walls, t)[0] is None
+
+
+def test_a_map_with_points_only_has_no_wall_errors_and_an_empty_map_none_at_all(room):
+    t = room.truth
+    points = [lm for lm in perfect_map(t) if lm.type != "plane"]
+    m = evaluate(points, t, everything(t), single=[], single_true_pose=[])
+    assert m["point_rmse_cm"] == 0.0
+    assert m["wall_rho_mae_cm"] is None and m["wall_phi_mae_deg"] is None
+    empty = evaluate([], t, everything(t), single=[], single_true_pose=[])
+    assert all(empty[k] is None for k in ERROR_KEYS)
+    assert empty["landmarks"] == 0 and empty["recall"] == 0.0
+
+
+def test_the_printed_summary_says_n_a_for_what_was_not_measured(room):
+    t = room.truth
+    walls = [("plane", (t.walls[0].rho_m + 0.01, t.walls[0].phi_rad))]
+    m = evaluate(walls_only(t), t, everything(t), final_pose=np.array([1.0, 2.0, 0.3]),
+                 true_final_pose=np.array([1.0, 2.01, 0.3]), single=walls, single_true_pose=walls)
+    text = summary([], m, 1.0)
+    assert "points RMS n/a (single scans n/a), walls rho 0.00 cm / phi 0.00 deg (single scans 1.00 cm / 0.00 deg)" in text
+    assert "single scans placed with the true poses: points n/a, walls 1.00 cm / 0.00 deg" in text
+    assert "final pose error 1.00 cm, 0.00 deg" in text
+    assert "None" not in text and "nan" not in text
+    empty = summary([], evaluate([], t, everything(t), single=[], single_true_pose=[]), 1.0)
+    assert "points RMS n/a (single scans n/a), walls rho n/a / phi n/a (single scans n/a / n/a)" in empty
+    assert "None" not in empty
+
+
+def test_format_metric():
+    assert format_metric(None, "cm") == "n/a" and format_metric(None) == "n/a"
+    assert format_metric(0.0, "cm") == "0.00 cm" and format_metric(1.236, "deg") == "1.24 deg"
+    assert format_metric(93.25, "%", ".1f") == "93.2 %"
 
 
 def test_a_landmark_beyond_the_match_distance_is_a_phantom_and_its_feature_missed(room):

@@ -85,23 +85,74 @@ def quantise_odometry(u) -> np.ndarray:
 
 @dataclass(frozen=True)
 class OdometryNoise:
-    """Odometry errors, zero-mean Gaussian per move of length d and turn dtheta:
+    """Odometry errors, zero-mean Gaussian and independent per axis, for one move of length
+    ``d = hypot(dx_m, dy_m)`` and turn ``dtheta_rad`` (robot frame at the start of the move):
 
-    sigma_forward = forward_fraction * d, sigma_lateral = lateral_fraction * d,
-    sigma_heading = heading_per_rad * |dtheta| + heading_per_m * d.
+    - sigma_forward = forward_fraction * d + forward_m_per_rad * |dtheta| + forward_const_m
+    - sigma_lateral = lateral_fraction * d + lateral_const_m
+    - sigma_heading = heading_per_rad * |dtheta| + heading_per_m * d + heading_const_rad
+
+    The per-axis form ``a * d + b`` with the two cross terms of the standard odometry motion
+    model (the heading's error grows with the distance driven, the forward error with the
+    turn made). The constant terms are a per-move jitter however short the move (a zero move
+    still has them); with all four defaults at 0 this is the proportional model that came
+    before, number for number.
+
+    The model is per move, so its numbers hold for the moves a session makes: a distance
+    ``d`` driven as n equal moves has forward variance ``n * (forward_fraction * d / n +
+    forward_const_m) ** 2`` (before the heading errors turn into lateral ones), the
+    proportional part shrinking as 1/n and the constant part growing as n.
     """
 
     forward_fraction: float
     lateral_fraction: float
     heading_per_rad: float
     heading_per_m: float
+    forward_const_m: float = 0.0
+    lateral_const_m: float = 0.0
+    heading_const_rad: float = 0.0
+    forward_m_per_rad: float = 0.0
+
+    def __post_init__(self):
+        for name, value in vars(self).items():
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"OdometryNoise.{name}: expected a finite value >= 0, got {value!r}")
+
+    def sigmas(self, u) -> np.ndarray:
+        """(3,) standard deviations (forward m, lateral m, heading rad) for the move ``u``."""
+        d, turn = math.hypot(u[0], u[1]), abs(u[2])
+        # the terms are added in this order so that zero new terms leave the old sums bit for bit
+        return np.array([self.forward_fraction * d + self.forward_m_per_rad * turn + self.forward_const_m,
+                         self.lateral_fraction * d + self.lateral_const_m,
+                         self.heading_per_rad * turn + self.heading_per_m * d + self.heading_const_rad])
 
     def covariance(self, u) -> np.ndarray:
-        """(3, 3) covariance of the odometry's error for the move ``u``."""
-        d = math.hypot(u[0], u[1])
-        sd = np.array([self.forward_fraction * d, self.lateral_fraction * d,
-                       self.heading_per_rad * abs(u[2]) + self.heading_per_m * d])
-        return np.diag(np.maximum(sd, 1e-9) ** 2)
+        """(3, 3) covariance of the odometry's error for the move ``u`` (robot frame at the
+        start of the move); diagonal, each standard deviation floored at 1e-9."""
+        return np.diag(np.maximum(self.sigmas(u), 1e-9) ** 2)
+
+    @classmethod
+    def from_section(cls, o) -> "OdometryNoise":
+        """The model of a config's ``odometry:`` section (an :class:`irmap_robot.config.Section`).
+
+        Required: ``forward_percent``, ``lateral_percent`` (of the distance driven),
+        ``heading_percent_of_turn``, ``heading_deg_per_m`` (heading per metre driven).
+        Optional, 0 by default: ``forward_const_mm``, ``lateral_const_mm``,
+        ``heading_const_deg`` (per move, however short) and ``forward_mm_per_deg_of_turn``.
+        Each has a physical maximum (percents 100, constants 1 m and 90 deg, 90 deg per metre,
+        10 mm per degree of turn), so an absurd value is refused with its key named.
+        """
+        out = cls(o.number("forward_percent", minimum=0.0, maximum=100.0) / 100.0,
+                  o.number("lateral_percent", minimum=0.0, maximum=100.0) / 100.0,
+                  o.number("heading_percent_of_turn", minimum=0.0, maximum=100.0) / 100.0,
+                  math.radians(o.number("heading_deg_per_m", minimum=0.0, maximum=90.0)),
+                  forward_const_m=o.number("forward_const_mm", 0.0, minimum=0.0, maximum=1000.0) / 1000.0,
+                  lateral_const_m=o.number("lateral_const_mm", 0.0, minimum=0.0, maximum=1000.0) / 1000.0,
+                  heading_const_rad=math.radians(o.number("heading_const_deg", 0.0, minimum=0.0, maximum=90.0)),
+                  forward_m_per_rad=math.degrees(o.number("forward_mm_per_deg_of_turn", 0.0, minimum=0.0,
+                                                           maximum=10.0)) / 1000.0)
+        o.done()
+        return out
 
 
 class SimulatedRig:
