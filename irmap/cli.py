@@ -176,6 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_session_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config setting, e.g. --set mapping.mode=known (repeatable)")
+    p.add_argument("--refs", action="append", metavar="[SURFACE=]PATH",
+                   help="a reference dataset (irmap calibrate's NAME.npz) to detect with, replacing the config's "
+                        "(or the log's) references; SURFACE names it (default: the dataset's own name); repeatable")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     g = p.add_argument_group("Rerun (by default the recording is saved as session.rrd in the output folder)")
     g.add_argument("--spawn", action="store_true", help="start a Rerun viewer and stream to it (needs a display)")
@@ -367,7 +370,7 @@ def _cmd_run(args) -> int:
     from .session import load_session, run, session_metrics
 
     overrides = list(args.set) + ([f"seed={args.seed}"] if args.seed is not None else [])
-    cfg = load_session(_config_path(args.config), overrides)
+    cfg = load_session(_config_path(args.config), overrides, refs=args.refs)
     out = Path(args.out) if args.out else Path("logs") / f"{Path(cfg.source).stem}-seed{cfg.seed}"
     out.mkdir(parents=True, exist_ok=True)
     log = out / "session.jsonl"
@@ -458,7 +461,8 @@ def _cmd_replay(args) -> int:
 
     try:
         cfg, steps, detector, skipped = replay(log, args.set, progress=Progress(enabled=not args.quiet),
-                                               on_step=on_step, on_config=on_config, workers=args.workers)
+                                               on_step=on_step, on_config=on_config, workers=args.workers,
+                                               refs=args.refs)
     finally:
         if views.get("rec") is not None:
             views["rec"].disconnect()

@@ -36,19 +36,16 @@ from typing import NamedTuple
 import numpy as np
 
 from irmap_robot.angles import difference, wrap
-from irmap_robot.sensor import SensorConfig
-from irmap_robot.world import TARGET_TYPES, TargetSet
+from irmap_robot.world import TARGET_TYPES
 
 from .classify.base import summarize
 from .classify.best import FitDetail, Prepared, TemplateFit
 from .classify.calibration import Calibration, calibrate, _log_softmax
-from .dataset import ScanSet
 from .detection import UNDECIDED, Detection
-from .protocol import Grid, Lab, ProtocolConfig
 from .references import ReferenceLibrary
 from .segmentation import Return, returns
 
-__all__ = ["Variant", "Detector", "Spread", "variant_references", "RoomDetection", "detect_stream", "near_limit"]
+__all__ = ["Variant", "Detector", "DetectorSettings", "Spread", "RoomDetection", "detect_stream", "near_limit"]
 
 _SINGLE_TYPES = ("plane", "edge", "cylinder")
 _PLANE, _CYLINDER = TARGET_TYPES.index("plane"), TARGET_TYPES.index("cylinder")
@@ -116,33 +113,6 @@ class RoomDetection(Detection):
     peak_v: float = 0.0
 
 
-def variant_references(sensor: SensorConfig, targets: TargetSet, protocol: ProtocolConfig, variant: Variant,
-                       window: Grid, n_sensors: int, seed: int, base: ScanSet | None = None) -> ScanSet:
-    """Reference scans of the four types made of ``variant``, on the table angles ``window``
-    (for an oriented variant, ``base``'s, the unturned variant's, with its edges turned by the
-    orientation, on the same ranges)."""
-    if variant.material not in targets.materials:
-        raise KeyError(variant.material)
-    m = targets.materials[variant.material]
-    t = dataclasses.replace(targets, material={k: m for k in TARGET_TYPES},
-                            cylinder_radius_m=variant.cylinder_radius_m)
-    p = dataclasses.replace(protocol, grid_single=window, grid_dual=window)
-    refs = base if base is not None else Lab(sensor, t, p).references(n_sensors, seed)
-    if not variant.edge_orientation_rad:
-        return refs
-    from irmap_robot.simulator import Simulator
-    from irmap_robot.world import target_world
-
-    rng = np.random.default_rng([seed, 7])
-    intensity, std = refs.intensity_v.copy(), refs.intensity_std_v.copy()
-    for i in np.nonzero(refs.truth_type == "edge")[0]:
-        world = target_world("edge", float(refs.truth_range_m[i]), 0.0, t, orientation_rad=variant.edge_orientation_rad)
-        r = Simulator(sensor, world, n_sensors, rng=rng).scan(refs.scan_angle_rad)
-        intensity[i], std[i] = r.intensity_v, r.intensity_std_v
-    return dataclasses.replace(refs, intensity_v=intensity, intensity_std_v=std,
-                               meta={**refs.meta, "edge_orientation_deg": math.degrees(variant.edge_orientation_rad)})
-
-
 class _Best(NamedTuple):
     """A window's best fit over some variants: its residual RMS over the mask, type index,
     range, azimuth in the window, variant, the per-type costs (4,) over the variants tried,
@@ -158,49 +128,109 @@ class _Best(NamedTuple):
     prepared: Prepared
 
 
+@dataclass(frozen=True)
+class DetectorSettings:
+    """The room detector's settings: the ``detector:`` section of a session config, every key
+    optional (``docs/mapping.md#detector-settings``), all recorded in the session log.
+
+    None is in volts: every level is derived from the references (their noise, and the
+    peaks of their farthest scans, the dimmest readings they show to be useful), and the
+    settings are multiples or fractions of those. The angles are the detector's geometry
+    of a wall's end, in degrees: they depend on the beam's width and are keys for that.
+    """
+
+    floor_sigmas: float = 5.0               # a reading below this many noise sigmas is nothing
+    prominence_floors: float = 2.0          # the smallest hump, in floors
+    faint_fraction: float = 1.0             # a return whose peak is below this fraction of the dimmest
+    #                                         reference's peak (the farthest scan of the dimmest type) is undecided
+    rms_sigmas: float = 3.0                 # a fit's residual allowance: this many noise sigmas ...
+    rms_fraction: float = 0.01              # ... plus this fraction of the return's peak
+    cliff_fraction: float = 0.15            # a wall's end is a cliff if, cliff_inside_deg inside it, it reads this much of its peak
+    cliff_inside_deg: float = 4.0
+    cliff_min_fraction: float = 0.7         # ... and makes an edge where that reading is at least this fraction of
+    #                                         the wall's farthest reference's peak (fainter: a wall fading out of reach)
+    cliff_bearing_sd_deg: float = 0.5       # an end's bearing, read where the reading halves
+    cliff_cut_deg: float = 15.0             # a wall is fitted again without the last this-many degrees at a cliff
+    cut_short_margin_deg: float = 10.0      # a face whose normal is within this of a cliff is cut short
+    narrow_face_deg: float = 45.0           # ... as is one between two cliffs closer than this
+    cut_short_azimuth_sd_deg: float = 1.5   # a face cut short: floor on its bearing's standard deviation
+    narrow_face_range_sd_cm: float = 0.5    # a narrow face: floor on its range's
+    corner_tolerance_deg: float = 10.0      # two walls' normals 90 deg apart within this make a corner ...
+    #                                         whose bearing is within this of their valley
+    narrow_top_fraction: float = 0.5        # a pole's hump on a background is fitted where it reads this much of its peak
+    narrow_rms_factor: float = 2.5          # ... to this many times the ordinary residual allowance
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"detector.{f.name} must be a positive number, not {v!r}")
+        for name in ("cliff_fraction", "narrow_top_fraction", "rms_fraction"):
+            if getattr(self, name) >= 1.0:
+                raise ValueError(f"detector.{name} must be below 1, not {getattr(self, name)!r}")
+
+
 class Detector:
     """Scan in, detections out.
 
     Parameters
     ----------
-    libraries : variant -> reference library (all on one grid, centred on 0, of the scans' step)
-    floor_v : a reading below this is nothing; prominence_v : the smallest hump
-    max_parallax_rad : the largest lag between the sensors of a pair (closest target)
-    min_peak_v : a return whose peak is lower is too faint to localise: undecided
-    rms_v, rms_fraction : a fit whose residual RMS exceeds ``rms_v + rms_fraction * peak`` is
-        undecided (it explains the return no better than a neighbour or a mixed surface would);
-        below it, the covariance grows as the residual nears it (:func:`near_limit`)
+    libraries : variant -> reference library (all on one grid, centred on 0, of the scans'
+        step, with one number of sensors); everything the detector knows of the sensor is
+        read off them: the noise, the pair's separation, the nearest and farthest ranges,
+        the dimmest useful reading
+    settings : :class:`DetectorSettings`
     spread : type -> :class:`Spread` (or one factor for both of range and azimuth) on the
         detections' standard deviations (each fit's own, for planes that fit; the references'
         leave-one-out spread, for the others; either with the floors of a face cut short): a
         room's returns (surfaces that mix materials, walls cut short, far ones) miss more, or
         less, than either says
+
+    The levels derived (volts): ``noise_v`` (the references' noise, the largest of the
+    libraries'), ``floor_v`` (nothing below it), ``prominence_v`` (the smallest hump),
+    ``min_peak_v`` (a return fainter than every type's farthest reference is too faint to
+    localise: undecided), ``rms_v`` with ``rms_fraction`` (a fit whose residual RMS exceeds
+    ``rms_v + rms_fraction * peak`` is undecided: it explains the return no better than a
+    neighbour or a mixed surface would; below it, the covariance grows as the residual nears
+    it, :func:`near_limit`); ``max_parallax_rad``, the largest lag between a pair's sensors
+    (at the nearest reference's range).
     """
 
-    def __init__(self, libraries: dict[Variant, ReferenceLibrary], floor_v: float, prominence_v: float,
-                 max_parallax_rad: float, min_peak_v: float = 0.5, rms_v: float = 0.03, rms_fraction: float = 0.01,
+    def __init__(self, libraries: dict[Variant, ReferenceLibrary], settings: DetectorSettings | None = None,
                  spread: dict | None = None):
+        if not libraries:
+            raise ValueError("a detector needs at least one reference library")
         self.libraries = libraries
+        self.settings = st = settings or DetectorSettings()
+        first = next(iter(libraries.values()))
+        if len({lib.n_sensors for lib in libraries.values()}) != 1:
+            raise ValueError("the reference libraries hold different numbers of sensors")
         self.method = TemplateFit()
         self.calibrations: dict[Variant, Calibration] = {v: calibrate(self.method, lib) for v, lib in libraries.items()}
-        first = next(iter(libraries.values()))
         self.window_rad = first.angles_rad
-        self.noise_v = float(np.median([lib.noise_v for lib in libraries.values()]))   # the sensor's
-        self.floor_v = floor_v
-        self.prominence_v = prominence_v
-        self.max_parallax_rad = max_parallax_rad
-        self.min_peak_v = min_peak_v
-        self.rms_v = rms_v
-        self.rms_fraction = rms_fraction
+        self.noise_v = float(max(lib.noise_v for lib in libraries.values()))   # the sensor's
+        self.floor_v = st.floor_sigmas * self.noise_v
+        self.prominence_v = st.prominence_floors * self.floor_v
+        nearest = min(float(lib[t].range_m.min()) for lib in libraries.values() for t in TARGET_TYPES)
+        separation = float(first.refs.separation_m)
+        self.max_parallax_rad = 2 * math.asin(min(1.0, 0.5 * separation / nearest)) if first.n_sensors == 2 else 0.0
+        # the farthest reference of each (variant, type): its peak is the dimmest reading that
+        # type is known to give (the references end where the sensor stops detecting it)
+        self.reach_peak_v = {(v, t): float(lib[t].scans[-1].max()) for v, lib in libraries.items()
+                             for t in TARGET_TYPES}
+        self.min_peak_v = st.faint_fraction * min(self.reach_peak_v.values())
+        self.rms_v = st.rms_sigmas * self.noise_v
+        self.rms_fraction = st.rms_fraction
         self.spread = {t: Spread() for t in TARGET_TYPES} | {
             t: v if isinstance(v, Spread) else Spread(float(v), float(v)) for t, v in (spread or {}).items()}
-        self.cliff_fraction = 0.15               # a wall's end is a cliff if 4 deg inside it reads this much of its peak
-        self.cliff_bearing_var_rad2 = math.radians(0.5) ** 2
-        # ... and its edge is made only where it reads at least this much there: a wall fading out
-        # of reach at a slant falls off as steeply, but from little light (the rooms' such ends
-        # read 0.11-0.24 V there, their true cliffs 0.30 V and more), and its edge would be a
-        # phantom. A faint end still makes its face cut short (a dark face's ends are faint too).
-        self.cliff_min_v = 0.25
+        self.cliff_fraction = st.cliff_fraction
+        self.cliff_bearing_var_rad2 = math.radians(st.cliff_bearing_sd_deg) ** 2
+        # an end makes an edge only where it reads at least a fraction of the wall's farthest
+        # reference (a wall fading out of reach at a slant falls off as steeply, but from little
+        # light, and its edge would be a phantom); a faint end still cuts its face short (a dark
+        # face's ends are faint too). On the built-in sensor: 0.25 V for white paint (the
+        # rooms' such ends read 0.11-0.24 V there, their true cliffs 0.30 V and more)
+        self.cliff_min_v = {v: st.cliff_min_fraction * self.reach_peak_v[(v, "plane")] for v in libraries}
         # a face cut short: between two cliffs less than narrow_face_rad apart (narrower than
         # the beam: the room's 40 cm pillar face from 70 cm, not from 38), or with the normal
         # within cut_short_margin_rad of a cliff or beyond it. No reference has it: its fit's
@@ -208,18 +238,24 @@ class Detector:
         # beam's light off the face is missing). Noise-free, from 70 cm: up to 2.4 deg and 0.8 cm,
         # which these floors cover within a sigma with the rooms' spread of a plane (2 on the
         # range; on the azimuth 1, grown to 2.8 at 70 cm)
-        self.cut_short_margin_rad = math.radians(10.0)
-        self.narrow_face_rad = math.radians(45.0)
-        self.cut_short_azimuth_var_rad2 = math.radians(1.5) ** 2
-        self.narrow_face_range_var_m2 = 0.005 ** 2
+        self.cut_short_margin_rad = math.radians(st.cut_short_margin_deg)
+        self.narrow_face_rad = math.radians(st.narrow_face_deg)
+        self.cut_short_azimuth_var_rad2 = math.radians(st.cut_short_azimuth_sd_deg) ** 2
+        self.narrow_face_range_var_m2 = (st.narrow_face_range_sd_cm / 100.0) ** 2
+        self.corner_tolerance_rad = math.radians(st.corner_tolerance_deg)
         self._variants = {v.name: v for v in libraries}
-        self.narrow_top_fraction = 0.5          # a pole's hump is fitted where it reads half its peak or more
-        # (the references' widest top below is taken with it, once)
-        self.narrow_rms_factor = 2.5            # ... to this many times the ordinary limit (its background's shape)
+        self.narrow_top_fraction = st.narrow_top_fraction   # (the references' widest top below is taken with it, once)
+        self.narrow_rms_factor = st.narrow_rms_factor
         rows = {v: lib["cylinder"].scans.reshape(-1, self.window_rad.size) for v, lib in libraries.items()
                 if "cylinder" in v.types}                   # every cylinder reference's sensors (n s, w)
         self._widest_top = {v: int(_top(r, r > 0, self.narrow_top_fraction).sum(axis=1).max()) for v, r in rows.items()}
         self._cylinder_peaks = {v: libraries[v]["cylinder"].scans.max(axis=(1, 2)) for v in rows}   # (k,)
+
+    def levels(self) -> dict:
+        """The levels derived from the references, in volts (for the session log and docs)."""
+        return {"noise_v": self.noise_v, "floor_v": self.floor_v, "prominence_v": self.prominence_v,
+                "min_peak_v": self.min_peak_v, "rms_v": self.rms_v, "max_parallax_deg": math.degrees(self.max_parallax_rad),
+                "cliff_min_v": {v.name: x for v, x in self.cliff_min_v.items()}}
 
     def detect(self, angles_rad: np.ndarray, scan_v: np.ndarray, circular: bool) -> list[RoomDetection]:
         """Detections of one scan ``(s, p)`` on the evenly spaced table angles ``(p,)``."""
@@ -268,7 +304,7 @@ class Detector:
         ``cliff_min_v`` (the face is still cut short there, but its edge may be a phantom)."""
         p = scan_v.shape[1]
         step = float(angles_rad[1] - angles_rad[0])
-        n_in = max(2, int(round(math.radians(4.0) / step)))
+        n_in = max(2, int(round(math.radians(self.settings.cliff_inside_deg) / step)))
         out = []
         for side in ("lo", "hi"):
             inward = 1 if side == "lo" else -1
@@ -285,7 +321,7 @@ class Detector:
                 level = float(v[idx[0]])
                 if level < self.cliff_fraction * h.height_v:
                     break                       # a gentle fall-off: the wall goes on beyond reach
-                faint |= level < self.cliff_min_v
+                faint |= level < self.cliff_min_v[self._variants[wall.variant]]
                 for a, b in zip(idx[:-1], idx[1:]):
                     if v[a] >= 0.5 * level > v[b]:
                         frac = (v[a] - 0.5 * level) / (v[a] - v[b])
@@ -443,14 +479,14 @@ class Detector:
         return RoomDetection("cylinder", range_m, wrap(centre_rad + az), post, cov, variant.name,
                              variant.cylinder_radius_m, rms, float(sub.max()))
 
-    def _without_cliffs(self, sub, mask, cut_deg: float = 15.0):
+    def _without_cliffs(self, sub, mask):
         """``mask (s, w)`` less, at each end where the reading falls off a cliff into nothing,
-        the last ``cut_deg`` (where the beam and its tails still reach past the end); None
+        the last ``cliff_cut_deg`` (where the beam and its tails still reach past the end); None
         without cliffs, or where too little would be left. An end at a valley shared with a
         neighbour counts as a cliff: the neighbour's light is mixed in there."""
         step = float(self.window_rad[1] - self.window_rad[0])
-        n_in = max(2, int(round(math.radians(4.0) / step)))
-        cut = max(3, int(round(math.radians(cut_deg) / step)))
+        n_in = max(2, int(round(math.radians(self.settings.cliff_inside_deg) / step)))
+        cut = max(3, int(round(math.radians(self.settings.cliff_cut_deg) / step)))
         out = mask.copy()
         found = False
         for k in range(mask.shape[0]):
@@ -508,12 +544,12 @@ class Detector:
             if not all(h is not None and h.hi_valley for h in ra.humps) or \
                not all(h is not None and h.lo_valley for h in rb.humps):
                 continue
-            corner = _intersection(a, b)
+            corner = _intersection(a, b, self.corner_tolerance_rad)
             if corner is None:
                 continue
             hi = [float(angles_rad[h.hi]) for h in ra.humps]
             valley = math.atan2(np.mean(np.sin(hi)), np.mean(np.cos(hi)))     # circular: +-180 deg
-            if abs(difference(corner[1], valley)) > math.radians(10.0):
+            if abs(difference(corner[1], valley)) > self.corner_tolerance_rad:
                 continue
             r, az, cov = corner
             post = a.posterior[0] * b.posterior[0]
@@ -618,12 +654,12 @@ def near_limit(rms_v: float, limit_v: float) -> float:
     return 1.0 / max(1.0 - (rms_v / limit_v) ** 2, 1e-3)
 
 
-def _intersection(a: Detection, b: Detection):
+def _intersection(a: Detection, b: Detection, tolerance_rad: float):
     """The point where the walls of plane detections a and b meet, as (range, azimuth,
-    covariance (2, 2)), when their normals are 90 ± 10° apart; else None."""
+    covariance (2, 2)), when their normals are 90° ± ``tolerance_rad`` apart; else None."""
     za = np.array([a.range_m, a.azimuth_rad])
     zb = np.array([b.range_m, b.azimuth_rad])
-    if abs(abs(difference(za[1], zb[1])) - math.pi / 2) > math.radians(10.0):
+    if abs(abs(difference(za[1], zb[1])) - math.pi / 2) > tolerance_rad:
         return None
 
     def point(z):

@@ -45,9 +45,11 @@ class ReferenceLibrary:
     refs : the reference dataset; every type must be present with known ranges
     saturation_v : the reading at which the sensor saturates; by default the highest reading
         of the references (a real sensor's references include saturated ones up close)
+    noise_v : the noise of one reading; by default estimated from the references themselves
+        (give it for references resampled from another grid, whose noise resampling changed)
     """
 
-    def __init__(self, refs: ScanSet, saturation_v: float | None = None):
+    def __init__(self, refs: ScanSet, saturation_v: float | None = None, noise_v: float | None = None):
         where = refs.source or refs.meta.get("protocol", "reference set")
         missing = [t for t in TARGET_TYPES if not np.any(refs.truth_type == t)]
         if missing:
@@ -60,6 +62,8 @@ class ReferenceLibrary:
         self.saturation_v = float(refs.intensity_v.max()) if saturation_v is None else float(saturation_v)
         noise = [noise_level(v) for v in refs.intensity_v.reshape(-1, refs.intensity_v.shape[-1])]
         self.noise_v = float(np.median([n for n in noise if n > 0])) if any(n > 0 for n in noise) else 0.0
+        if noise_v is not None:
+            self.noise_v = float(noise_v)
         self.saturation_tol_v = max(3 * self.noise_v, 1e-3 * self.saturation_v)
         self._by_type = {t: self._build(t, refs.scan_angle_rad, refs.intensity_v) for t in TARGET_TYPES}
         self._grid_cache: dict = {}

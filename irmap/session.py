@@ -9,32 +9,23 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
-import json
 import math
-import tempfile
 import time
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
-from shapely.geometry import LineString, Point
-from shapely.ops import unary_union
 
-from irmap_robot.config import ConfigError, Section, default_config_path, load_yaml
-from irmap_robot.rig import OdometryNoise, SimulatedRig, compose, quantise_odometry, scan_angles_rad
-from irmap_robot.sensor import SensorConfig, load_sensor_config
+from irmap_robot.config import ConfigError
+from irmap_robot.rig import compose, quantise_odometry, scan_angles_rad
 from irmap_robot.simulator import ScanReading
-from irmap_robot.world import TARGET_TYPES, TargetSet, World, load_targets, world_from_config
+from irmap_robot.world import TARGET_TYPES
 
-from .detector import Detector, RoomDetection, Spread, Variant, detect_stream, variant_references
+from .config import ScanPlan, SessionConfig, apply_overrides, load_session, session_config
+from .detector import Detector, RoomDetection, detect_stream
 from .mapper import LandmarkEstimate, Mapper, Observation
 from .measurement import point_inverse
-from .protocol import Grid, ProtocolConfig, load_protocol_config
-from .references import ReferenceLibrary
-from .truth import Truth, features
+from .surfaces import ReferenceSet, build_detector
 
 __all__ = ["Step", "MappedDetection", "SessionConfig", "load_session", "plan", "Session", "build_detector",
            "apply_overrides", "run", "replay", "session_metrics"]
@@ -100,256 +91,6 @@ class Step:
         return dataclasses.replace(self, scan=None, landmarks=None)
 
 
-# -- configuration ------------------------------------------------------------------------------
-_FILES = ("sensor", "targets", "protocols")
-
-
-@dataclass(frozen=True)
-class ScanPlan:
-    """The table angles of every scan: ``start_mdeg + k * step_mdeg``, k < count; a full turn
-    when count * step is 360°."""
-
-    start_mdeg: int
-    step_mdeg: int
-    count: int
-
-    @property
-    def circular(self) -> bool:
-        return self.step_mdeg * self.count == 360000
-
-    def angles_rad(self) -> np.ndarray:
-        return scan_angles_rad(self.start_mdeg, self.step_mdeg, self.count)
-
-
-@dataclass(frozen=True)
-class SessionConfig:
-    """A session's settings, from a YAML file such as ``configs/room.yaml``.
-
-    Frames: poses ``(x_m, y_m, heading_rad)`` in the world frame; table_offset_m is
-    (forward, left) in the robot frame. ``raw`` is the mapping read, ``files`` the texts
-    of the files it names (sensor, targets, protocols), kept for the session log.
-    """
-
-    source: str
-    raw: dict
-    files: dict
-    seed: int
-    world: World | None
-    truth: Truth | None
-    sensor: SensorConfig
-    targets: TargetSet
-    protocol: ProtocolConfig
-    start_pose: np.ndarray
-    robot_radius_m: float
-    table_offset_m: tuple[float, float]
-    n_sensors: int
-    waypoints_m: np.ndarray
-    step_m: float
-    scan: ScanPlan
-    odometry: OdometryNoise
-    reference_seed: int
-    window_rad: float
-    variants: tuple[Variant, ...]
-    sigma_scale: dict
-    mode: str
-    confirm_after: int
-    gate_probability: float
-    new_probability: float
-    rig: dict | None
-
-    def simulated_rig(self, seed: int | None = None) -> SimulatedRig:
-        """The simulated robot at the start pose, its noise seeded by ``seed`` (the config's
-        by default)."""
-        if self.world is None:
-            raise ConfigError(f"{self.source}: world: a simulated rig needs a world")
-        return SimulatedRig(self.world, self.sensor, self.n_sensors, self.start_pose, self.table_offset_m,
-                            self.odometry, self.seed if seed is None else seed)
-
-
-def apply_overrides(raw: dict, overrides: list[str] | None, where: str) -> dict:
-    """``key.sub=value`` settings (values in YAML) applied onto a config mapping."""
-    out = json.loads(json.dumps(raw))
-    for item in overrides or []:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. mapping.mode=known")
-        key, value = item.split("=", 1)
-        parts = key.strip().split(".")
-        node = out
-        for p in parts[:-1]:
-            if not isinstance(node.get(p, {}), dict):
-                raise ConfigError(f"--set {key}: {p} is not a section in {where}")
-            node = node.setdefault(p, {})
-        try:
-            node[parts[-1]] = yaml.safe_load(value)
-        except yaml.YAMLError:
-            raise ConfigError(f"--set {key}: the value {value!r} is not valid YAML") from None
-    return out
-
-
-def _file(root: Section, key: str, base: Path, files: dict) -> Path:
-    name = root.string(key, f"{key}.yaml")
-    path = base / name
-    if not path.exists():
-        path = default_config_path(name)
-    if not path.exists():
-        raise root.error(key, f"no file {name} next to the config or among irmap's defaults")
-    files[key] = path.read_text(encoding="utf-8")
-    return path
-
-
-def load_session(path, overrides: list[str] | None = None, files: dict | None = None) -> SessionConfig:
-    """Read a session config. ``overrides``: ``KEY=VALUE`` settings; ``files``: texts of the
-    sensor/targets/protocols files to use instead of reading them (a replayed log's)."""
-    path = Path(path)
-    top = load_yaml(path)
-    raw = apply_overrides(top._data, overrides, str(path))
-    root = Section(raw, str(path))
-    base = path.parent
-    texts: dict = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        if files:
-            for k in _FILES:
-                if k in files:
-                    (Path(tmp) / f"{k}.yaml").write_text(files[k], encoding="utf-8")
-            resolved = {k: Path(tmp) / f"{k}.yaml" for k in _FILES if k in files}
-            for k in _FILES:
-                root.raw(k, None)
-                texts[k] = files.get(k, "")
-        else:
-            resolved = {k: _file(root, k, base, texts) for k in _FILES}
-        sensor = load_sensor_config(resolved["sensor"])
-        targets = load_targets(resolved["targets"])
-        protocol = load_protocol_config(resolved["protocols"])
-        world = None
-        truth = None
-        seed = root.integer("seed", minimum=0)
-        r = root.section("robot")
-        st = r.section("start")
-        start = np.array([*st.points_one("position_cm"), st.angle("heading_deg")])
-        st.done()
-        radius = r.length("radius_cm", minimum=0.0)
-        off = r.raw("table_offset_cm")
-        if not (isinstance(off, list) and len(off) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                                and math.isfinite(v) for v in off)):
-            raise r.error("table_offset_cm", f"expected [forward, left] in cm, got {off!r}")
-        offset = (off[0] / 100.0, off[1] / 100.0)
-        n_sensors = r.integer("sensors", minimum=1, maximum=2)
-        r.done()
-        t = root.section("trajectory")
-        waypoints = np.array(t.points("waypoints_cm", minimum=1))
-        step = t.length("step_cm", minimum=1.0)
-        t.done()
-        s = root.section("scan")
-        start_deg, step_deg = s.number("start_deg", minimum=-360.0, maximum=360.0), s.number(
-            "step_deg", minimum=0.001, maximum=10.0)
-        count = s.integer("count", minimum=16)
-        if abs(step_deg * 1000 - round(step_deg * 1000)) > 1e-6 or abs(start_deg * 1000 - round(start_deg * 1000)) > 1e-6:
-            raise s.error("step_deg", "the table moves in whole millidegrees")
-        if round(step_deg * 1000) * count > 360000:
-            raise s.error("count", f"{count} steps of {step_deg:g} deg exceed a full turn")
-        scan = ScanPlan(int(round(start_deg * 1000)), int(round(step_deg * 1000)), count)
-        s.done()
-        o = root.section("odometry")
-        odometry = OdometryNoise(o.number("forward_percent", minimum=0.0) / 100.0,
-                                 o.number("lateral_percent", minimum=0.0) / 100.0,
-                                 o.number("heading_percent_of_turn", minimum=0.0) / 100.0,
-                                 math.radians(o.number("heading_deg_per_m", minimum=0.0)))
-        o.done()
-        ref = root.section("references")
-        ref_seed = ref.integer("seed", minimum=0)
-        window = ref.angle("window_deg", minimum=20.0, maximum=120.0)
-        variants = []
-        items = ref.raw("variants")
-        if not isinstance(items, list) or not items:
-            raise ref.error("variants", "expected a list of {material, cylinder_radius_cm}")
-        for i, item in enumerate(items):
-            if not isinstance(item, dict):
-                raise ref.error(f"variants[{i}]", "expected a mapping with material (and cylinder_radius_cm)")
-            v = Section(item, str(path), f"references.variants[{i}]")
-            name = v.string("material")
-            if name not in targets.materials:
-                raise v.error("material", f"unknown material {name!r} (known: {', '.join(targets.materials)})")
-            cyl_radius = v.length("cylinder_radius_cm", targets.cylinder_radius_m * 100, minimum=0.0,
-                                  exclusive_minimum=True)
-            variants.append(Variant(name, cyl_radius))
-            turns = v.raw("edge_orientations_deg", [])
-            if not isinstance(turns, list) or not all(isinstance(x, (int, float)) and abs(x) < 90 for x in turns):
-                raise v.error("edge_orientations_deg", f"expected a list of angles within +-90 deg, got {turns!r}")
-            variants += [Variant(name, cyl_radius, math.radians(x)) for x in turns if x != 0]
-            v.done()
-        sc = ref.section("sigma_scale", None)          # absent (older logs): the references' own spread
-        sigma_scale = {t: _spread(sc, t) for t in TARGET_TYPES}
-        sc.done()
-        ref.done()
-        m = root.section("mapping")
-        mode = m.choice("mode", ("slam", "known"))
-        confirm = m.integer("confirm_after", minimum=1)
-        gate = m.number("gate_probability", minimum=0.5, maximum=0.999999)
-        new = m.number("new_probability", minimum=gate, maximum=0.99999999)
-        m.done()
-        rig = None
-        if root.has("rig"):
-            rig = dict(root.section("rig")._data)
-        if root.has("world"):
-            world = world_from_config(root.section("world"), base_dir=resolved["targets"].parent)
-            truth = features(world, start[:2])
-        elif rig is None:
-            raise root.error("world", "missing (a simulated session needs a world; a real one a rig: port)")
-        root.done()
-    cfg = SessionConfig(str(path), raw, texts, seed, world, truth, sensor, targets, protocol, start, radius, offset,
-                        n_sensors, waypoints, step, scan, odometry, ref_seed, window, tuple(variants), sigma_scale,
-                        mode, confirm,
-                        gate, new, rig)
-    if world is not None:
-        _check_trajectory(cfg, root)
-    return cfg
-
-
-def _spread(sc: Section, t: str) -> Spread:
-    """A type's ``sigma_scale``: one factor, or {range, azimuth, azimuth_grows_from_cm}."""
-    value = sc.raw(t, 1.0)
-    if not isinstance(value, (Mapping, int, float)) or isinstance(value, bool):
-        raise sc.error(t, f"expected a number or {{range, azimuth, azimuth_grows_from_cm}}, got {value!r}")
-    if not isinstance(value, Mapping):
-        k = sc.number(t, 1.0, minimum=0.1, maximum=100.0)
-        return Spread(k, k)
-    f = sc.section(t)
-    grows = f.length("azimuth_grows_from_cm", minimum=1.0) if f.has("azimuth_grows_from_cm") else math.inf
-    out = Spread(f.number("range", 1.0, minimum=0.1, maximum=100.0), f.number("azimuth", 1.0, minimum=0.1, maximum=100.0),
-                 grows)
-    f.done()
-    return out
-
-
-def _check_trajectory(cfg: SessionConfig, root: Section) -> None:
-    """Every waypoint in free space, every leg clear of walls by the robot's radius."""
-    w = cfg.world
-    obstacles = [LineString([a, b]) for a, b in zip(w.seg_start_m, w.seg_end_m)]
-    obstacles += [Point(c).buffer(r, 32) for c, r in zip(w.circle_center_m, w.circle_radius_m)]
-    solid = unary_union(obstacles)
-    # rooms are the outermost polygons (seen from inside), pillars the ones inside them
-    rooms = [p for p in w.polygons if not any(q is not p and q.contains(p) for q in w.polygons)]
-    pillars = [p for p in w.polygons if not any(p is r for r in rooms)]
-    pts = [cfg.start_pose[:2], *cfg.waypoints_m]
-    for i, p in enumerate(pts):
-        where = "robot.start" if i == 0 else f"trajectory.waypoints_cm[{i - 1}]"
-        q = Point(p)
-        if (rooms and not any(r.contains(q) for r in rooms)) or any(pl.contains(q) for pl in pillars):
-            raise ConfigError(f"{cfg.source}: {where}: ({p[0] * 100:g}, {p[1] * 100:g}) cm is unreachable: "
-                              "not in the room's free space")
-        if solid.distance(q) < cfg.robot_radius_m:
-            raise ConfigError(f"{cfg.source}: {where}: ({p[0] * 100:g}, {p[1] * 100:g}) cm is unreachable: "
-                              f"within the robot's radius ({cfg.robot_radius_m * 100:g} cm) of a wall or object")
-    for i, (a, b) in enumerate(zip(pts[:-1], pts[1:])):
-        leg = LineString([a, b])
-        if leg.length == 0:
-            continue
-        if solid.distance(leg) < cfg.robot_radius_m or any(pl.intersects(leg) for pl in pillars):
-            raise ConfigError(f"{cfg.source}: trajectory: the leg from ({a[0] * 100:g}, {a[1] * 100:g}) to "
-                              f"({b[0] * 100:g}, {b[1] * 100:g}) cm runs through a wall or object "
-                              f"(robot radius {cfg.robot_radius_m * 100:g} cm)")
-
-
 def plan(cfg: SessionConfig) -> list[np.ndarray]:
     """The moves (robot frame) of the session: at each waypoint a turn towards the next one,
     then equal straight steps of at most ``step_m``. The robot scans before the first move
@@ -374,56 +115,6 @@ def plan(cfg: SessionConfig) -> list[np.ndarray]:
     return moves
 
 
-# -- the detector's references --------------------------------------------------------------------
-def _cache_dir() -> Path:
-    import os
-
-    base = os.environ.get("IRMAP_CACHE") or os.path.join(os.environ.get("XDG_CACHE_HOME") or
-                                                         os.path.join(Path.home(), ".cache"), "irmap")
-    return Path(base)
-
-
-def build_detector(cfg: SessionConfig, progress=None) -> Detector:
-    """The room detector of a session: reference scans of each surface variant on the scan's
-    step (simulated with the session's sensor and targets, and cached on disk by the hash of
-    everything they depend on), each made into a library."""
-    from .dataset import load, save
-
-    step = math.radians(cfg.scan.step_mdeg / 1000.0)
-    half = int(round(cfg.window_rad / step))
-    window = Grid(-half * step, half * step, step)
-    libs = {}
-    for i, v in enumerate(cfg.variants):
-        key = hashlib.sha256(json.dumps([cfg.files.get("sensor"), cfg.files.get("targets"), cfg.files.get("protocols"),
-                                         v.material, v.cylinder_radius_m, v.edge_orientation_rad, half, step,
-                                         cfg.n_sensors, cfg.reference_seed, 2]).encode()).hexdigest()[:16]
-        path = _cache_dir() / "references" / f"{v.material}-{key}.npz"
-        refs = None
-        if path.exists():
-            try:
-                refs = load(path)
-            except Exception:          # a damaged cache entry is rebuilt
-                refs = None
-        if refs is None:
-            base = next((lib.refs for u, lib in libs.items() if not u.edge_orientation_rad
-                         and (u.material, u.cylinder_radius_m) == (v.material, v.cylinder_radius_m)), None)
-            refs = variant_references(cfg.sensor, cfg.targets, cfg.protocol, v, window, cfg.n_sensors,
-                                      cfg.reference_seed, base if v.edge_orientation_rad else None)
-            try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                save(refs, path)
-            except OSError:
-                pass
-        libs[v] = ReferenceLibrary(refs)
-        if progress:
-            progress(i + 1, len(cfg.variants), "references")
-    noise = max(lib.noise_v for lib in libs.values())
-    floor = max(0.05, 5 * noise)
-    closest = cfg.protocol.ref_start_m
-    parallax = 2 * math.asin(min(1.0, 0.5 * cfg.sensor.separation_m / closest)) if cfg.n_sensors == 2 else 0.0
-    return Detector(libs, floor, 2 * floor, parallax, spread=cfg.sigma_scale)
-
-
 # -- the session ---------------------------------------------------------------------------------
 class Session:
     """Detector and mapper of one session: give it each stop's odometry and scan, get a
@@ -439,7 +130,11 @@ class Session:
                              gate_probability=cfg.gate_probability, new_probability=cfg.new_probability,
                              confirm_after=cfg.confirm_after)
         self.index = 0
-        self.angles = cfg.scan.angles_rad()
+        self.angles = cfg.scan.angles_rad()[:cfg.scan.detected]     # a repeated last angle left out
+
+    def detected_part(self, scan_v: np.ndarray) -> np.ndarray:
+        """The readings ``(s, p)`` of a scan the detector sees (:attr:`ScanPlan.detected`)."""
+        return scan_v[:, :self.cfg.scan.detected]
 
     def step(self, odometry, scan: ScanReading, true_pose=None, time_s: float = 0.0,
              moved: bool | None = None, found: list[RoomDetection] | None = None, with_map: bool = True) -> Step:
@@ -459,7 +154,7 @@ class Session:
         elif self.index > 0:
             raise ValueError("known-poses mode needs a pose for every scan")
         if found is None:
-            found = self.detector.detect(self.angles, scan.intensity_v, self.cfg.scan.circular)
+            found = self.detector.detect(self.angles, self.detected_part(scan.intensity_v), self.cfg.scan.circular)
         pose_before = m.pose
         n_nis = len(m.nis)
         obs = [Observation(d.type, d.range_m, d.azimuth_rad, d.covariance, d.posterior,
@@ -528,13 +223,28 @@ def _detections_record(step: Step) -> dict:
                            for d in step.detections]}
 
 
-def header_record(cfg: SessionConfig, rig_info, seed: int) -> dict:
+def header_record(cfg: SessionConfig, rig_info, seed: int, detector: Detector | None = None,
+                  sets: list[ReferenceSet] = ()) -> dict:
+    """The session log's header: the config as mapped (with every ``detector:`` setting
+    written out, so a replay detects alike whatever irmap's defaults become), the texts of
+    the files it names, the rig's ID, the reference datasets' names and hashes (their
+    bytes follow in ``references`` records) and the detector's derived levels."""
     from .sessionlog import FORMAT, VERSION
 
+    config = dict(cfg.raw)
+    config["detector"] = dataclasses.asdict(cfg.detector)
+    if sets:
+        # the datasets are in the log itself: a replay reads them from there, never from a path
+        ref = dict(config.get("references") or {})
+        ref.pop("datasets", None)
+        ref.pop("variants", None) if not cfg.variants else None
+        config["references"] = ref
     return {"record": "header", "format": FORMAT, "version": VERSION, "seed": seed,
-            "config_name": Path(cfg.source).name, "config": cfg.raw, "files": cfg.files,
+            "config_name": Path(cfg.source).name, "config": config, "files": cfg.files,
             "rig": {"name": rig_info.name, "version": rig_info.version, "n_sensors": rig_info.n_sensors,
-                    "separation_m": rig_info.separation_m, "table_offset_m": list(rig_info.table_offset_m)}}
+                    "separation_m": rig_info.separation_m, "table_offset_m": list(rig_info.table_offset_m)},
+            "references": [{"surface": rs.surface, "sha256": rs.sha256, "name": Path(rs.path).name} for rs in sets],
+            "detector_levels": None if detector is None else detector.levels()}
 
 
 def table_poses(cfg: SessionConfig, robot_poses) -> np.ndarray:
@@ -596,10 +306,16 @@ def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | Non
         on_step=None) -> tuple[list[Step], Detector]:
     """Drive the planned session on ``rig``, logging every scan as it completes. Returns the
     steps, all but the last slim (:meth:`Step.slim`; ``on_step`` sees each whole), and the
-    detector."""
+    detector (made from ``cfg`` unless given). The reference datasets the config names go
+    into the log; the table's offset is the one the rig reports (its ID reply)."""
     from .sessionlog import LogWriter
+    from .surfaces import embedded, read_reference_file
 
-    detector = detector or build_detector(cfg, progress)
+    sets = [read_reference_file(r) for r in cfg.datasets]
+    detector = detector or build_detector(cfg, progress, sets)
+    offset = tuple(float(v) for v in rig.info.table_offset_m)
+    if offset != tuple(cfg.table_offset_m):
+        cfg = dataclasses.replace(cfg, table_offset_m=offset)
     session = Session(cfg, detector)
     moves = plan(cfg)
     sp = cfg.scan
@@ -610,7 +326,9 @@ def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | Non
     with one_blas_thread():
         try:
             if writer:
-                writer.write(header_record(cfg, rig.info, cfg.seed), sync=True)
+                writer.write(header_record(cfg, rig.info, cfg.seed, detector, sets), sync=True)
+                for rs in sets:
+                    writer.write(embedded(rs), sync=True)
             for k in range(len(moves) + 1):
                 odo = np.zeros(3) if k == 0 else rig.drive(moves[k - 1])
                 odo_pose = compose(odo_pose, odo)
@@ -636,35 +354,50 @@ def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | Non
 
 
 def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=None, detector=None,
-           on_config=None, workers: int = 1, counts: dict | None = None):
+           on_config=None, workers: int = 1, counts: dict | None = None, refs: list[str] | None = None):
     """Re-run detection and mapping from a log's raw scans, with its settings or others.
     Returns (config, steps, detector, skipped lines).
 
+    The references are the log's own (the simulated ones made again from the texts in its
+    header, the datasets read from the log itself: nothing a log names is opened), or
+    ``refs`` (``PATH`` or ``SURFACE=PATH``, as ``--refs`` gives them), which replace them.
     The log is streamed: every step but the last is kept slim (:meth:`Step.slim`), so memory
     does not grow with the scans' data; ``on_step`` sees each step whole. ``workers``:
     processes that detect ahead of the mapper (:func:`detect_stream`, which fills
     ``counts``); the map is the same.
     """
     from .sessionlog import LogError, LogReader
+    from .surfaces import from_embedded, read_reference_file
 
     reader = LogReader(log_path)
     h = reader.header
-    files = h.get("files")
     if not isinstance(h.get("config"), dict):
         raise LogError(f"{log_path}: the header holds no session config")
-    if not (isinstance(files, dict) and all(isinstance(files.get(k), str) for k in _FILES)):
-        raise LogError(f"{log_path}: the header lacks the texts of the {', '.join(_FILES)} files")
-    with tempfile.TemporaryDirectory() as tmp:
-        cfg_path = Path(tmp) / (h.get("config_name") or "session.yaml")
-        cfg_path.write_text(yaml.safe_dump(h["config"], sort_keys=False), encoding="utf-8")
-        cfg = load_session(cfg_path, overrides, files=h.get("files") or {})
+    files = h.get("files") if isinstance(h.get("files"), dict) else {}
+    cfg = session_config(h["config"], f"{log_path}: header: config", Path("."), files=files, overrides=overrides,
+                         refs=refs, replaying=True)
+    offset = (h.get("rig") or {}).get("table_offset_m") if isinstance(h.get("rig"), dict) else None
+    if isinstance(offset, list) and len(offset) == 2 and all(isinstance(v, (int, float)) and math.isfinite(v)
+                                                             and abs(v) < 100 for v in offset):
+        cfg = dataclasses.replace(cfg, table_offset_m=(float(offset[0]), float(offset[1])))   # the rig's, as mapped
     cfg = dataclasses.replace(cfg, source=str(log_path))
+    if refs is not None:
+        sets = [read_reference_file(r) for r in cfg.datasets]
+    else:
+        sets = [from_embedded(rec, str(log_path)) for rec in _references_records(reader)]
+        listed = h.get("references") or []
+        if isinstance(listed, list) and len(listed) > len(sets):
+            want = ", ".join(f"{d.get('surface')} ({d.get('name')}, sha256 {str(d.get('sha256'))[:12]})"
+                             for d in listed if isinstance(d, dict))
+            raise LogError(f"{log_path}: the log was mapped with reference datasets it does not hold: {want}; "
+                           "give them with --refs PATH")
+    cfg = dataclasses.replace(cfg, datasets=())          # a logged config's paths are never opened
     if on_config:
         on_config(cfg)
-    detector = detector or build_detector(cfg, progress)
+    detector = detector or build_detector(cfg, progress, sets)
     session = Session(cfg, detector)
     steps = []
-    scans = ((item, item[1].intensity_v) for item in _scan_items(reader, cfg, log_path))
+    scans = ((item, session.detected_part(item[1].intensity_v)) for item in _scan_items(reader, cfg, log_path))
     # the stream is closed at once if on_step raises: the workers end then, not with the traceback
     detected = detect_stream(detector, session.angles, cfg.scan.circular, scans, workers, counts=counts)
     with one_blas_thread(), contextlib.closing(detected):
@@ -681,6 +414,17 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
     if progress and steps:
         progress(len(steps), len(steps), "replay")
     return cfg, steps, detector, reader.skipped
+
+
+def _references_records(reader):
+    """The log's ``references`` records: those before its first scan."""
+    out = []
+    for rec in reader.records():
+        if rec.get("record") == "scan":
+            break
+        if rec.get("record") == "references":
+            out.append(rec)
+    return out
 
 
 def _replayed(cfg: SessionConfig, session: Session, detected, with_map: bool):

@@ -375,7 +375,7 @@ def test_the_spread_multiplies_each_types_covariance_as_its_factors_say(cfg, det
                                              "edge": Spread(3.0, 3.0), "cylinder": Spread(1.0, 1.0)}
     unit = copy.copy(det)
     unit.spread = {t: Spread() for t in TARGET_TYPES}
-    plane2 = Detector(det.libraries, det.floor_v, det.prominence_v, det.max_parallax_rad, spread={"plane": 2})
+    plane2 = Detector(det.libraries, det.settings, spread={"plane": 2})
     assert plane2.spread == {"plane": Spread(2.0, 2.0), "corner": Spread(), "edge": Spread(), "cylinder": Spread()}
     angles = cfg.scan.angles_rad()
     pillar = scan(cfg, cfg.world, (2.75, 0.82, 0.0), seed=6)   # planes and cliff edges

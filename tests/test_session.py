@@ -7,6 +7,7 @@ The detector's references are built once per test session into a temporary cache
 loop (about 30 stops) rather than the whole of it.
 """
 
+import dataclasses
 import json
 import math
 import time
@@ -173,7 +174,9 @@ def test_replay_gives_the_live_session_exactly(cfg, live, detector):
     # only the last step is kept whole: memory does not grow with the scans
     assert all(s.scan is None and s.landmarks is None for s in kept[:-1])
     assert kept[-1].scan is not None and [s.index for s in kept] == [s.index for s in again]
-    assert rcfg.raw == cfg.raw and rcfg.seed == cfg.seed and rcfg.source == str(log)
+    assert {k: v for k, v in rcfg.raw.items() if k != "detector"} == cfg.raw
+    assert rcfg.detector == cfg.detector and rcfg.raw["detector"] == dataclasses.asdict(cfg.detector)
+    assert rcfg.seed == cfg.seed and rcfg.source == str(log)
     assert len(again) == len(steps)
     for a, b in zip(steps, again):
         assert np.array_equal(a.odometry, b.odometry) and np.array_equal(a.true_pose, b.true_pose)
@@ -300,7 +303,7 @@ def test_known_poses_recover_the_walls_seen(known, detector):
         errs = [wall_error(lm.mean[0], lm.mean[1], w_true) for lm in walls]
         assert min(e[0] for e in errs) < 0.005 and min(e[1] for e in errs) < math.radians(0.5)
     for lm in walls:
-        e = min((wall_error(lm.mean[0], lm.mean[1], w) for w in kcfg.truth.walls), key=lambda e: e[0])
+        e = min((wall_error(lm.mean[0], lm.mean[1], w) for w in kcfg.truth.walls), key=lambda e: e[0] + e[1])
         assert e[0] < 0.005 and e[1] < math.radians(0.5)
     cylinders = [lm for lm in steps[-1].landmarks if lm.confirmed and lm.type == "cylinder"]
     assert any(np.hypot(*(lm.mean - [1.2, 0.8])) < 0.01 for lm in cylinders)     # the table leg passed
@@ -511,19 +514,42 @@ def test_a_log_that_lost_its_first_scan_still_starts_from_the_right_place(live, 
     assert np.hypot(*(got[-1].pose[:2] - steps[-1].pose[:2])) < 0.01
 
 
-def test_a_log_header_without_its_files_or_config_is_refused(live, tmp_path):
-    from irmap.sessionlog import LogError, LogWriter, read_records
+def _without(log, tmp_path, drop: str, section: bool = False):
+    """The log with its header's key ``drop`` (or its config's section ``drop``) left out."""
+    from irmap.sessionlog import LogWriter, read_records
 
-    _, log = live
     with open(log, "rb") as f:
         records = list(read_records(f))
-    for drop in ("files", "config"):
-        bad = tmp_path / f"no-{drop}.jsonl"
-        with LogWriter(bad) as w:
-            for rec in records:
-                w.write({k: v for k, v in rec.items() if not (rec["record"] == "header" and k == drop)})
-        with pytest.raises(LogError, match="header"):
-            replay(bad)
+    bad = tmp_path / f"no-{drop}.jsonl"
+    with LogWriter(bad) as w:
+        for rec in records:
+            if rec["record"] == "header":
+                rec = dict(rec)
+                if section:
+                    rec["config"] = {k: v for k, v in rec["config"].items() if k != drop}
+                else:
+                    rec.pop(drop)
+            w.write(rec)
+    return bad
+
+
+def test_a_log_header_without_its_config_is_refused(live, tmp_path):
+    from irmap.sessionlog import LogError
+
+    with pytest.raises(LogError, match="header holds no session config"):
+        replay(_without(live[1], tmp_path, "config"))
+
+
+def test_a_log_without_its_files_world_or_trajectory_replays_with_irmaps_defaults(live, detector, tmp_path):
+    """A log made by another tool may hold no sensor/targets/protocols texts, no world and no
+    trajectory: replay needs none of them (the references are the detector's), and maps alike."""
+    steps, log = live
+    bare = _without(_without(_without(log, tmp_path, "files"), tmp_path, "world", section=True), tmp_path,
+                    "trajectory", section=True)
+    cfg, again, _, skipped = replay(bare, detector=detector)
+    assert cfg.world is None and cfg.truth is None and cfg.waypoints_m.size == 0 and skipped == []
+    assert len(again) == len(steps)
+    assert np.array_equal(again[-1].pose, steps[-1].pose)
 
 
 @pytest.mark.parametrize("offset", ["[.nan, 0]", "[true, 0]", "[5]"])

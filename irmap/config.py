@@ -1,0 +1,385 @@
+"""A mapping session's config: the schema of ``configs/room.yaml`` and its kind, read into a
+:class:`SessionConfig` (every key is described in ``docs/mapping.md``).
+
+The config names what the session knows of the world: the sensor, targets and protocols
+files (for simulated references and the simulated rig), the surfaces its detector knows
+(``references:``: materials to simulate, and reference datasets a rig's ``irmap calibrate``
+wrote), the detector's dimensionless settings (``detector:``), and a world when the session
+is simulated. Lengths in cm and angles in degrees in the file; metres and radians here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+from shapely.geometry import LineString, Point
+from shapely.ops import unary_union
+
+from irmap_robot.config import ConfigError, Section, default_config_path, load_yaml
+from irmap_robot.rig import OdometryNoise, SimulatedRig, scan_angles_rad
+from irmap_robot.sensor import SensorConfig, load_sensor_config
+from irmap_robot.world import TARGET_TYPES, TargetSet, World, load_targets, world_from_config
+
+from .detector import DetectorSettings, Spread, Variant
+from .protocol import ProtocolConfig, load_protocol_config
+from .truth import Truth, features
+
+__all__ = ["ScanPlan", "ReferenceFile", "SessionConfig", "load_session", "session_config", "parse_refs",
+           "apply_overrides", "FILES"]
+
+FILES = ("sensor", "targets", "protocols")
+
+
+@dataclass(frozen=True)
+class ScanPlan:
+    """The table angles of every scan: ``start_mdeg + k * step_mdeg``, k < count. A full turn
+    when count * step is 360°, or when (count - 1) * step is and the last angle repeats the
+    first (``repeats_first``: the detector leaves the repeated reading out)."""
+
+    start_mdeg: int
+    step_mdeg: int
+    count: int
+
+    @property
+    def repeats_first(self) -> bool:
+        return self.step_mdeg * (self.count - 1) == 360000
+
+    @property
+    def circular(self) -> bool:
+        return self.step_mdeg * self.count == 360000 or self.repeats_first
+
+    @property
+    def detected(self) -> int:
+        """How many of a scan's readings the detector sees: all, or all but a repeated end."""
+        return self.count - 1 if self.repeats_first else self.count
+
+    def angles_rad(self) -> np.ndarray:
+        return scan_angles_rad(self.start_mdeg, self.step_mdeg, self.count)
+
+
+@dataclass(frozen=True)
+class ReferenceFile:
+    """A reference dataset a config or ``--refs`` names: its path (``.npz``), the surface it is
+    made of (None: the dataset's own ``surface``, else its file name) and its cylinder's
+    radius (None: the dataset's ``cylinder_radius_m``)."""
+
+    path: Path
+    surface: str | None = None
+    cylinder_radius_m: float | None = None
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """A session's settings, from a YAML file such as ``configs/room.yaml``.
+
+    Frames: poses ``(x_m, y_m, heading_rad)`` in the world frame; table_offset_m is
+    (forward, left) in the robot frame. ``raw`` is the mapping read, ``files`` the texts
+    of the files it names (sensor, targets, protocols), kept for the session log.
+    ``variants`` are the surfaces to simulate references of, ``datasets`` the reference
+    files to read; ``waypoints_m`` is empty for a replayed log that has none.
+    """
+
+    source: str
+    raw: dict
+    files: dict
+    seed: int
+    world: World | None
+    truth: Truth | None
+    sensor: SensorConfig
+    targets: TargetSet
+    protocol: ProtocolConfig
+    start_pose: np.ndarray
+    robot_radius_m: float
+    table_offset_m: tuple[float, float]
+    n_sensors: int
+    waypoints_m: np.ndarray
+    step_m: float
+    scan: ScanPlan
+    odometry: OdometryNoise
+    reference_seed: int
+    window_rad: float
+    variants: tuple[Variant, ...]
+    datasets: tuple[ReferenceFile, ...]
+    sigma_scale: dict
+    detector: DetectorSettings
+    mode: str
+    confirm_after: int
+    gate_probability: float
+    new_probability: float
+    rig: dict | None
+
+    def simulated_rig(self, seed: int | None = None) -> SimulatedRig:
+        """The simulated robot at the start pose, its noise seeded by ``seed`` (the config's
+        by default)."""
+        if self.world is None:
+            raise ConfigError(f"{self.source}: world: a simulated rig needs a world")
+        return SimulatedRig(self.world, self.sensor, self.n_sensors, self.start_pose, self.table_offset_m,
+                            self.odometry, self.seed if seed is None else seed)
+
+
+def apply_overrides(raw: dict, overrides: list[str] | None, where: str) -> dict:
+    """``key.sub=value`` settings (values in YAML) applied onto a config mapping."""
+    out = json.loads(json.dumps(raw))
+    for item in overrides or []:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. mapping.mode=known")
+        key, value = item.split("=", 1)
+        parts = key.strip().split(".")
+        node = out
+        for p in parts[:-1]:
+            if not isinstance(node.get(p, {}), dict):
+                raise ConfigError(f"--set {key}: {p} is not a section in {where}")
+            node = node.setdefault(p, {})
+        try:
+            node[parts[-1]] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise ConfigError(f"--set {key}: the value {value!r} is not valid YAML") from None
+    return out
+
+
+def _file(root: Section, key: str, base: Path, files: dict) -> Path:
+    name = root.string(key, f"{key}.yaml")
+    path = base / name
+    if not path.exists():
+        path = default_config_path(name)
+    if not path.exists():
+        raise root.error(key, f"no file {name} next to the config or among irmap's defaults")
+    files[key] = path.read_text(encoding="utf-8")
+    return path
+
+
+def load_session(path, overrides: list[str] | None = None, refs: list[str] | None = None) -> SessionConfig:
+    """Read a session config file. ``overrides``: ``KEY=VALUE`` settings; ``refs``: reference
+    datasets (``PATH`` or ``SURFACE=PATH``, as ``--refs`` gives them) that replace the
+    config's references."""
+    path = Path(path)
+    top = load_yaml(path)
+    return session_config(top._data, str(path), path.parent, overrides=overrides, refs=refs)
+
+
+def parse_refs(items: list[str]) -> tuple[ReferenceFile, ...]:
+    """``--refs`` values: ``PATH`` or ``SURFACE=PATH``."""
+    out = []
+    for item in items:
+        surface, sep, p = item.partition("=")
+        if not sep:
+            surface, p = None, item
+        if not p or (sep and not surface):
+            raise ConfigError(f"--refs {item!r}: expected PATH or SURFACE=PATH")
+        out.append(ReferenceFile(Path(p), surface or None))
+    return tuple(out)
+
+
+def session_config(data: dict, where: str, base: Path, files: dict | None = None, overrides: list[str] | None = None,
+                   refs: list[str] | None = None, replaying: bool = False) -> SessionConfig:
+    """A session config from its mapping ``data``; ``where`` names it in messages, ``base`` is
+    the folder its file names are relative to. ``files``: texts of the sensor, targets and
+    protocols files to use instead of reading them (a replayed log's; missing ones are
+    irmap's defaults); ``replaying``: a logged session, which needs no trajectory and no
+    world or rig."""
+    raw = apply_overrides(data, overrides, where)
+    root = Section(raw, where)
+    texts: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        if files is not None:
+            resolved = {}
+            for k in FILES:
+                root.raw(k, None)
+                text = files.get(k)
+                if not isinstance(text, str):
+                    text = default_config_path(f"{k}.yaml").read_text(encoding="utf-8")
+                resolved[k] = Path(tmp) / f"{k}.yaml"
+                resolved[k].write_text(text, encoding="utf-8")
+                texts[k] = text
+        else:
+            resolved = {k: _file(root, k, base, texts) for k in FILES}
+        sensor = load_sensor_config(resolved["sensor"])
+        targets = load_targets(resolved["targets"])
+        protocol = load_protocol_config(resolved["protocols"])
+        world = None
+        truth = None
+        seed = root.integer("seed", minimum=0)
+        r = root.section("robot")
+        st = r.section("start")
+        start = np.array([*st.points_one("position_cm"), st.angle("heading_deg")])
+        st.done()
+        radius = r.length("radius_cm", 0.0, minimum=0.0)
+        off = r.raw("table_offset_cm")
+        if not (isinstance(off, list) and len(off) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                                and math.isfinite(v) and abs(v) < 1e4 for v in off)):
+            raise r.error("table_offset_cm", f"expected [forward, left] in cm, got {off!r}")
+        offset = (off[0] / 100.0, off[1] / 100.0)
+        n_sensors = r.integer("sensors", minimum=1, maximum=2)
+        r.done()
+        if replaying and not root.has("trajectory"):
+            waypoints, step = np.zeros((0, 2)), 1.0
+        else:
+            t = root.section("trajectory")
+            waypoints = np.array(t.points("waypoints_cm", minimum=1))
+            step = t.length("step_cm", minimum=1.0)
+            t.done()
+        scan = _scan_plan(root.section("scan"))
+        odometry = OdometryNoise.from_section(root.section("odometry"))
+        ref = root.section("references")
+        ref_seed = ref.integer("seed", 0, minimum=0)
+        window = ref.angle("window_deg", minimum=20.0, maximum=120.0)
+        variants = _variants(ref, where, targets)
+        datasets = _datasets(ref, where, base)
+        if refs is not None:                       # --refs replaces the config's references
+            variants, datasets = (), parse_refs(refs)
+        if not variants and not datasets and not replaying:
+            raise ref.error("variants", "no surface to detect with: give variants (simulated), datasets "
+                                        "(reference files) or --refs")
+        sc = ref.section("sigma_scale", None)          # absent (older logs): the references' own spread
+        sigma_scale = {t: _spread(sc, t) for t in TARGET_TYPES}
+        sc.done()
+        ref.done()
+        detector = _detector_settings(root.section("detector", None))
+        m = root.section("mapping")
+        mode = m.choice("mode", ("slam", "known"))
+        confirm = m.integer("confirm_after", minimum=1)
+        gate = m.number("gate_probability", minimum=0.5, maximum=0.999999)
+        new = m.number("new_probability", minimum=gate, maximum=0.99999999)
+        m.done()
+        rig = None
+        if root.has("rig"):
+            rig = dict(root.section("rig")._data)
+        if root.has("world"):
+            world = world_from_config(root.section("world"), base_dir=resolved["targets"].parent)
+            truth = features(world, start[:2])
+        elif rig is None and not replaying:
+            raise root.error("world", "missing (a simulated session needs a world; a real one a rig: port)")
+        root.done()
+    cfg = SessionConfig(where, raw, texts, seed, world, truth, sensor, targets, protocol, start, radius, offset,
+                        n_sensors, waypoints, step, scan, odometry, ref_seed, window, tuple(variants), tuple(datasets),
+                        sigma_scale, detector, mode, confirm, gate, new, rig)
+    if world is not None and waypoints.size:
+        _check_trajectory(cfg, root)
+    return cfg
+
+
+def _scan_plan(s: Section) -> ScanPlan:
+    """The ``scan:`` section: a full turn (which may repeat its first angle at its end) or a
+    part of one, in whole millidegrees."""
+    start_deg, step_deg = s.number("start_deg", minimum=-360.0, maximum=360.0), s.number(
+        "step_deg", minimum=0.001, maximum=10.0)
+    count = s.integer("count", minimum=16, maximum=360000)
+    if abs(step_deg * 1000 - round(step_deg * 1000)) > 1e-6 or abs(start_deg * 1000 - round(start_deg * 1000)) > 1e-6:
+        raise s.error("step_deg", "the table moves in whole millidegrees")
+    step_mdeg = int(round(step_deg * 1000))
+    if step_mdeg * count > 360000 and step_mdeg * (count - 1) != 360000:
+        raise s.error("count", f"{count} steps of {step_deg:g} deg exceed a full turn (a full turn is "
+                               f"{360000 // step_mdeg} readings, or {360000 // step_mdeg + 1} with its first angle repeated)")
+    s.done()
+    return ScanPlan(int(round(start_deg * 1000)), step_mdeg, count)
+
+
+def _variants(ref: Section, where: str, targets: TargetSet) -> list[Variant]:
+    """``references.variants``: the surfaces to simulate references of."""
+    items = ref.raw("variants", [])
+    if not isinstance(items, list):
+        raise ref.error("variants", "expected a list of {material, cylinder_radius_cm}")
+    variants = []
+    for i, item in enumerate(items):
+        if not isinstance(item, dict):
+            raise ref.error(f"variants[{i}]", "expected a mapping with material (and cylinder_radius_cm)")
+        v = Section(item, where, f"references.variants[{i}]")
+        name = v.string("material")
+        if name not in targets.materials:
+            raise v.error("material", f"unknown material {name!r} (known: {', '.join(targets.materials)})")
+        cyl_radius = v.length("cylinder_radius_cm", targets.cylinder_radius_m * 100, minimum=0.0,
+                              exclusive_minimum=True, maximum=1000.0)
+        variants.append(Variant(name, cyl_radius))
+        turns = v.raw("edge_orientations_deg", [])
+        if not isinstance(turns, list) or not all(isinstance(x, (int, float)) and abs(x) < 90 for x in turns):
+            raise v.error("edge_orientations_deg", f"expected a list of angles within +-90 deg, got {turns!r}")
+        variants += [Variant(name, cyl_radius, math.radians(x)) for x in turns if x != 0]
+        v.done()
+    return variants
+
+
+def _datasets(ref: Section, where: str, base: Path) -> list[ReferenceFile]:
+    """``references.datasets``: reference files (``irmap calibrate``'s), paths relative to the config."""
+    items = ref.raw("datasets", [])
+    if not isinstance(items, list):
+        raise ref.error("datasets", "expected a list of {path, surface, cylinder_radius_cm}")
+    out = []
+    for i, item in enumerate(items):
+        if not isinstance(item, dict):
+            raise ref.error(f"datasets[{i}]", "expected a mapping with path (and surface, cylinder_radius_cm)")
+        d = Section(item, where, f"references.datasets[{i}]")
+        p = Path(d.string("path"))
+        surface = d.string("surface") if d.has("surface") else None
+        radius = d.length("cylinder_radius_cm", minimum=0.0, exclusive_minimum=True, maximum=1000.0) \
+            if d.has("cylinder_radius_cm") else None
+        d.done()
+        out.append(ReferenceFile(p if p.is_absolute() else base / p, surface, radius))
+    return out
+
+
+def _detector_settings(d: Section) -> DetectorSettings:
+    """``detector:``: every key optional, each a positive number (:class:`DetectorSettings`)."""
+    values = {}
+    for f in dataclasses.fields(DetectorSettings):
+        if d.has(f.name):
+            values[f.name] = d.number(f.name, minimum=0.0, exclusive_minimum=True, maximum=1e6)
+    d.done()
+    try:
+        return DetectorSettings(**values)
+    except ValueError as exc:
+        raise d.error(str(exc).split(" ")[0].split(".")[-1], str(exc)) from None
+
+
+def _spread(sc: Section, t: str) -> Spread:
+    """A type's ``sigma_scale``: one factor, or {range, azimuth, azimuth_grows_from_cm}."""
+    value = sc.raw(t, 1.0)
+    if not isinstance(value, (Mapping, int, float)) or isinstance(value, bool):
+        raise sc.error(t, f"expected a number or {{range, azimuth, azimuth_grows_from_cm}}, got {value!r}")
+    if not isinstance(value, Mapping):
+        k = sc.number(t, 1.0, minimum=0.1, maximum=100.0)
+        return Spread(k, k)
+    f = sc.section(t)
+    grows = f.length("azimuth_grows_from_cm", minimum=1.0) if f.has("azimuth_grows_from_cm") else math.inf
+    out = Spread(f.number("range", 1.0, minimum=0.1, maximum=100.0), f.number("azimuth", 1.0, minimum=0.1, maximum=100.0),
+                 grows)
+    f.done()
+    return out
+
+
+def _check_trajectory(cfg: SessionConfig, root: Section) -> None:
+    """Every waypoint in free space, every leg clear of walls by the robot's radius."""
+    w = cfg.world
+    obstacles = [LineString([a, b]) for a, b in zip(w.seg_start_m, w.seg_end_m)]
+    obstacles += [Point(c).buffer(r, 32) for c, r in zip(w.circle_center_m, w.circle_radius_m)]
+    solid = unary_union(obstacles)
+    # rooms are the outermost polygons (seen from inside), pillars the ones inside them
+    rooms = [p for p in w.polygons if not any(q is not p and q.contains(p) for q in w.polygons)]
+    pillars = [p for p in w.polygons if not any(p is r for r in rooms)]
+    pts = [cfg.start_pose[:2], *cfg.waypoints_m]
+    for i, p in enumerate(pts):
+        where = "robot.start" if i == 0 else f"trajectory.waypoints_cm[{i - 1}]"
+        q = Point(p)
+        if (rooms and not any(r.contains(q) for r in rooms)) or any(pl.contains(q) for pl in pillars):
+            raise ConfigError(f"{cfg.source}: {where}: ({p[0] * 100:g}, {p[1] * 100:g}) cm is unreachable: "
+                              "not in the room's free space")
+        if solid.distance(q) < cfg.robot_radius_m:
+            raise ConfigError(f"{cfg.source}: {where}: ({p[0] * 100:g}, {p[1] * 100:g}) cm is unreachable: "
+                              f"within the robot's radius ({cfg.robot_radius_m * 100:g} cm) of a wall or object")
+    for i, (a, b) in enumerate(zip(pts[:-1], pts[1:])):
+        leg = LineString([a, b])
+        if leg.length == 0:
+            continue
+        if solid.distance(leg) < cfg.robot_radius_m or any(pl.intersects(leg) for pl in pillars):
+            raise ConfigError(f"{cfg.source}: trajectory: the leg from ({a[0] * 100:g}, {a[1] * 100:g}) to "
+                              f"({b[0] * 100:g}, {b[1] * 100:g}) cm runs through a wall or object "
+                              f"(robot radius {cfg.robot_radius_m * 100:g} cm)")
+
+
