@@ -13,6 +13,8 @@ Arrays (SI units, rows are scans):
 - ``truth_type`` : (n,) ``plane|corner|edge|cylinder``, or ``""`` when unknown
 - ``truth_range_m`` : (n,) NaN when unknown; ``truth_azimuth_rad`` : (n,) NaN when unknown
 - ``truth_reflectivity`` : (n,) optional, the target's reflectivity relative to the reference
+- ``truth_orientation_rad`` : (n,) optional, how far a corner or an edge is turned about its
+  vertex, counter-clockwise, from facing the table along its bisector (0: not turned)
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ class ScanSet:
     truth_reflectivity: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
     source: str = ""               # the file it was read from, for messages (not stored)
+    truth_orientation_rad: np.ndarray | None = None     # last: the fields before it stay positional
 
     def __post_init__(self):
         _check(self, "ScanSet")
@@ -74,7 +77,10 @@ class ScanSet:
         return ScanSet(self.scan_angle_rad, self.intensity_v[idx], self.truth_type[idx],
                        self.truth_range_m[idx], self.truth_azimuth_rad[idx], self.sensor_names,
                        self.separation_m, pick(self.intensity_std_v), pick(self.truth_reflectivity),
-                       dict(self.meta), self.source)
+                       dict(self.meta), self.source, pick(self.truth_orientation_rad))
+
+
+_OPTIONAL = ("intensity_std_v", "truth_reflectivity", "truth_orientation_rad")   # arrays a dataset may lack
 
 
 def _check(ds: ScanSet, where: str) -> None:
@@ -100,11 +106,19 @@ def _check(ds: ScanSet, where: str) -> None:
         v = np.asarray(getattr(ds, name))
         if v.shape != (n,):
             raise DatasetError(f"{where}: {name} must have shape ({n},), got {v.shape}")
-    for name in ("intensity_std_v", "truth_reflectivity"):
+    for name in _OPTIONAL:
         v = getattr(ds, name)
         want = x.shape if name == "intensity_std_v" else (n,)
-        if v is not None and np.asarray(v).shape != want:
-            raise DatasetError(f"{where}: {name} must have shape {want}, got {np.asarray(v).shape}")
+        if v is None:
+            continue
+        v = np.asarray(v)
+        if v.shape != want:
+            raise DatasetError(f"{where}: {name} must have shape {want}, got {v.shape}")
+        if name == "truth_orientation_rad":
+            if not np.issubdtype(v.dtype, np.number):
+                raise DatasetError(f"{where}: {name} must hold numbers, got dtype {v.dtype}")
+            if not np.all(np.isfinite(v)):
+                raise DatasetError(f"{where}: {name} is not finite at scan {int(np.argmin(np.isfinite(v)))}")
     labels = set(np.unique(np.asarray(ds.truth_type)).tolist()) - set(TARGET_TYPES) - {""}
     if labels:
         raise DatasetError(f"{where}: truth_type holds unknown label {sorted(labels)[0]!r} "
@@ -137,6 +151,8 @@ def save(ds: ScanSet, path: str | Path) -> Path:
         arrays["intensity_std_v"] = np.asarray(ds.intensity_std_v, dtype=float)
     if ds.truth_reflectivity is not None:
         arrays["truth_reflectivity"] = np.asarray(ds.truth_reflectivity, dtype=float)
+    if ds.truth_orientation_rad is not None:
+        arrays["truth_orientation_rad"] = np.asarray(ds.truth_orientation_rad, dtype=float)
     header = {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
@@ -207,6 +223,7 @@ def load(path: str | Path) -> ScanSet:
             separation_m=float(header.get("separation_m", 0.0)),
             intensity_std_v=arrays.get("intensity_std_v"),
             truth_reflectivity=arrays.get("truth_reflectivity"),
+            truth_orientation_rad=arrays.get("truth_orientation_rad"),
             meta=header.get("meta", {}),
             source=str(npz),
         )

@@ -88,3 +88,37 @@ def test_corrupt_truncated_and_missing_files(tmp_path):
         load(tmp_path / "set")
     with pytest.raises(DatasetError, match=r"other\.json: missing"):
         load(tmp_path / "other.npz")
+
+
+def test_edge_orientation_round_trips_and_is_kept_by_select(tmp_path):
+    ds = make()
+    assert ds.truth_orientation_rad is None
+    save(ds, tmp_path / "plain")
+    assert load(tmp_path / "plain").truth_orientation_rad is None      # optional: absent stays absent
+    turned = ScanSet(**{**{k: getattr(ds, k) for k in ds.__dataclass_fields__},
+                        "truth_orientation_rad": np.array([0.0, -0.5235987755982988, 0.17453292519943295])})
+    save(turned, tmp_path / "turned")
+    back = load(tmp_path / "turned")
+    np.testing.assert_array_equal(back.truth_orientation_rad, turned.truth_orientation_rad)
+    assert back.select([2, 1]).truth_orientation_rad.tolist() == [0.17453292519943295, -0.5235987755982988]
+    assert back.select(back.truth_type == "plane").truth_orientation_rad.tolist() == [0.0]
+
+
+def test_a_bad_edge_orientation_is_refused_by_name(tmp_path):
+    fields = {k: getattr(make(), k) for k in make().__dataclass_fields__}
+    with pytest.raises(DatasetError, match=r"truth_orientation_rad must have shape \(3,\), got \(2,\)"):
+        ScanSet(**{**fields, "truth_orientation_rad": np.zeros(2)})
+    with pytest.raises(DatasetError, match=r"truth_orientation_rad must have shape \(3,\), got \(3, 1\)"):
+        ScanSet(**{**fields, "truth_orientation_rad": np.zeros((3, 1))})
+    with pytest.raises(DatasetError, match="truth_orientation_rad is not finite at scan 1"):
+        ScanSet(**{**fields, "truth_orientation_rad": np.array([0.0, np.nan, 0.1])})
+    save(ScanSet(**{**fields, "truth_orientation_rad": np.zeros(3)}), tmp_path / "set")
+    for bad, says in ((np.array([0.0, 0.1, np.inf]), "is not finite at scan 2"),
+                      (np.zeros(4), r"must have shape \(3,\), got \(4,\)"),
+                      (np.array(["a", "b", "c"]), "must hold numbers")):
+        with np.load(tmp_path / "set.npz") as z:
+            arrays = dict(z)
+        arrays["truth_orientation_rad"] = bad
+        np.savez(tmp_path / "set.npz", **arrays)
+        with pytest.raises(DatasetError, match=rf"set\.npz: truth_orientation_rad {says}"):
+            load(tmp_path / "set.npz")
