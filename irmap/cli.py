@@ -488,13 +488,19 @@ def _cmd_export(args) -> int:
     if src.is_dir():
         src = src / "map.json" if (src / "map.json").exists() else src / "session.jsonl"
     truth = None
+    skipped = []
     if src.suffix == ".jsonl":
-        cfg, steps, _, _ = replay(src, progress=None, workers=_default_workers())
-        landmarks = [lm for lm in (steps[-1].landmarks if steps else []) if lm.confirmed]
+        cfg, steps, _, skipped = replay(src, progress=None, workers=_default_workers())
+        for s in skipped:               # as replay reports them: a damaged line costs its scan
+            print(f"irmap: export: skipped {s}", file=sys.stderr)
+        if not steps:
+            raise ConfigErrorForCli(f"{src}: no complete scan record to export a map of")
+        landmarks = [lm for lm in steps[-1].landmarks if lm.confirmed]
         truth = cfg.truth
+        export.check_landmarks(landmarks, f"{src} (replayed)")
     else:
         landmarks = export.read_json(src)
-    out = Path(args.output)
+    out = Path(args.output)             # the name as given: only nav2 adds its image beside it
     out.parent.mkdir(parents=True, exist_ok=True)
     if args.format == "json":
         export.write_json(out, export.to_json(landmarks))
@@ -508,10 +514,10 @@ def _cmd_export(args) -> int:
             grid, origin = export.occupancy(landmarks, res)
         except ValueError as exc:
             raise ConfigErrorForCli(f"--resolution-cm: {exc}") from None
-        out = export.write_nav2(out.with_suffix(""), grid, res, origin)[1]
+        out = export.write_nav2(out, grid, res, origin)[1]
     else:
         out = export.write_png(landmarks, out, truth=truth)
-    print(f"export: {len(landmarks)} landmarks to {out}")
+    print(f"export: {len(landmarks)} landmarks to {out}" + (f", {len(skipped)} damaged line(s) skipped" if skipped else ""))
     return 0
 
 
@@ -543,6 +549,9 @@ def main(argv: list[str] | None = None) -> int:
                 "calibrate": rigtools.run_calibrate}[args.command](args)
     except (ConfigError, DatasetError, ConfigErrorForCli, LogError, RigError, rigtools.ToolError) as exc:
         print(f"irmap: error: {exc}", file=sys.stderr)
+        return 2
+    except UnicodeDecodeError as exc:    # a file read as text that is none (the readers name theirs)
+        print(f"irmap: error: a file given is not UTF-8 text (byte {exc.start}: {exc.reason})", file=sys.stderr)
         return 2
     except BrokenPipeError:              # the reader went away (| head): not an error
         sys.stdout = open(os.devnull, "w")

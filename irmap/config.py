@@ -19,11 +19,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 from shapely.geometry import LineString, Point
 from shapely.ops import unary_union
 
-from irmap_robot.config import ConfigError, Section, default_config_path, load_yaml
+from irmap_robot.config import ConfigError, Section, default_config_path, load_yaml, read_text
 from irmap_robot.rig import OdometryNoise, SimulatedRig, scan_angles_rad
 from irmap_robot.sensor import SensorConfig, load_sensor_config
 from irmap_robot.world import TARGET_TYPES, TargetSet, World, load_targets, world_from_config
@@ -126,22 +125,27 @@ class SessionConfig:
 
 
 def apply_overrides(raw: dict, overrides: list[str] | None, where: str) -> dict:
-    """``key.sub=value`` settings (values in YAML) applied onto a config mapping."""
-    out = json.loads(json.dumps(raw))
+    """``key.sub=value`` settings (values in YAML, read as strictly as a config file) applied
+    onto a copy of a config mapping; ``where`` names the mapping in messages."""
+    from irmap_robot.config import parse_yaml
+
+    try:
+        out = json.loads(json.dumps(raw))
+    except (TypeError, ValueError, RecursionError) as exc:       # a date, a set, a loop
+        raise ConfigError(f"{where}: holds a value that is not plain data ({exc})") from None
     for item in overrides or []:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. mapping.mode=known")
-        key, value = item.split("=", 1)
+        key, eq, value = item.partition("=")
         parts = key.strip().split(".")
+        if not eq or not all(p.strip() for p in parts):
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE with a dotted key, e.g. mapping.mode=known")
+        parts = [p.strip() for p in parts]
+        key = ".".join(parts)
         node = out
         for p in parts[:-1]:
             if not isinstance(node.get(p, {}), dict):
                 raise ConfigError(f"--set {key}: {p} is not a section in {where}")
             node = node.setdefault(p, {})
-        try:
-            node[parts[-1]] = yaml.safe_load(value)
-        except yaml.YAMLError:
-            raise ConfigError(f"--set {key}: the value {value!r} is not valid YAML") from None
+        node[parts[-1]] = parse_yaml(value, f"--set {key}")
     return out
 
 
@@ -152,7 +156,7 @@ def _file(root: Section, key: str, base: Path, files: dict) -> Path:
         path = default_config_path(name)
     if not path.exists():
         raise root.error(key, f"no file {name} next to the config or among irmap's defaults")
-    files[key] = path.read_text(encoding="utf-8")
+    files[key] = read_text(path)
     return path
 
 
@@ -253,7 +257,9 @@ def session_config(data: dict, where: str, base: Path, files: dict | None = None
         if root.has("rig"):
             rig = dict(root.section("rig")._data)
         if root.has("world"):
-            world = world_from_config(root.section("world"), base_dir=resolved["targets"].parent)
+            # a replayed log's world takes its materials from the log's own targets text only
+            allowed = {"targets.yaml": resolved["targets"]} if files is not None else None
+            world = world_from_config(root.section("world"), base_dir=resolved["targets"].parent, allowed=allowed)
             truth = features(world, start[:2])
         elif rig is None and not replaying:
             raise root.error("world", "missing (a simulated session needs a world; a real one a rig: port)")

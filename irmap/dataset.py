@@ -83,7 +83,40 @@ class ScanSet:
 _OPTIONAL = ("intensity_std_v", "truth_reflectivity", "truth_orientation_rad")   # arrays a dataset may lack
 
 
+_FLOATS = ("scan_angle_rad", "intensity_v", "intensity_std_v")          # real floats: radians, volts
+_NUMBERS = ("truth_range_m", "truth_azimuth_rad", "truth_reflectivity", "truth_orientation_rad")
+
+
+def _check_dtype(where: str, name: str, v) -> None:
+    """A DatasetError naming ``name`` unless the array ``v`` holds what the format says:
+    real floats for the angles and readings (volts, so not integer millivolts or ADC counts),
+    real numbers for the truth, text for ``truth_type``."""
+    if v is None:
+        return
+    v = np.asarray(v)
+    kind = v.dtype
+    if v.size == 0:                    # an empty array's dtype says nothing
+        return
+    if name == "truth_type":
+        if kind.kind not in "US":
+            raise DatasetError(f"{where}: truth_type must hold text labels, got dtype {kind}")
+        return
+    if kind.kind == "c":
+        raise DatasetError(f"{where}: {name} must hold real numbers, got complex values (dtype {kind})")
+    if name in _FLOATS:
+        unit = "volts" if name.startswith("intensity") else "radians"
+        if kind.kind in "iu":
+            raise DatasetError(f"{where}: {name} must hold floats in {unit}, got integers (dtype {kind}: "
+                               f"{'millivolts or ADC counts? ' if unit == 'volts' else ''}convert them to {unit})")
+        if kind.kind != "f":
+            raise DatasetError(f"{where}: {name} must hold floats in {unit}, got dtype {kind}")
+    elif kind.kind not in "fiu":
+        raise DatasetError(f"{where}: {name} must hold numbers, got dtype {kind}")
+
+
 def _check(ds: ScanSet, where: str) -> None:
+    for name in (*_FLOATS, *_NUMBERS, "truth_type"):
+        _check_dtype(where, name, getattr(ds, name))
     a = np.asarray(ds.scan_angle_rad)
     x = np.asarray(ds.intensity_v)
     if a.ndim != 1 or a.size < 3:
@@ -133,7 +166,8 @@ def _check(ds: ScanSet, where: str) -> None:
 def _paths(path: str | Path) -> tuple[Path, Path]:
     p = Path(path)
     stem = p.with_suffix("") if p.suffix in (".npz", ".json") else p
-    return stem.with_suffix(".npz"), stem.with_suffix(".json")
+    # appended, not replaced: a dot inside the name (site.v2, r2.5cm) stays in it
+    return stem.with_name(stem.name + ".npz"), stem.with_name(stem.name + ".json")
 
 
 def save(ds: ScanSet, path: str | Path) -> Path:
@@ -211,6 +245,11 @@ def load(path: str | Path) -> ScanSet:
     names = header.get("sensor_names")
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
         raise DatasetError(f"{sidecar}: sensor_names must be a list of names")
+    sep = header.get("separation_m", 0.0)
+    if isinstance(sep, bool) or not isinstance(sep, (int, float)) or not 0.0 <= sep <= 10.0:
+        raise DatasetError(f"{sidecar}: separation_m must be a distance in metres (0 to 10), got {sep!r}")
+    for key in (*_FLOATS, *_NUMBERS, "truth_type"):
+        _check_dtype(str(npz), key, arrays.get(key))          # before any conversion hides it
     try:
         ds = ScanSet.__new__(ScanSet)
         fields = dict(
@@ -220,7 +259,7 @@ def load(path: str | Path) -> ScanSet:
             truth_range_m=arrays["truth_range_m"].astype(float),
             truth_azimuth_rad=arrays["truth_azimuth_rad"].astype(float),
             sensor_names=tuple(names),
-            separation_m=float(header.get("separation_m", 0.0)),
+            separation_m=float(sep),
             intensity_std_v=arrays.get("intensity_std_v"),
             truth_reflectivity=arrays.get("truth_reflectivity"),
             truth_orientation_rad=arrays.get("truth_orientation_rad"),

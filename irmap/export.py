@@ -29,9 +29,10 @@ from shapely.geometry import LineString, Point, mapping
 from .mapper import LandmarkEstimate
 
 _MAX_CELLS = 10 ** 8
+MAX_COORDINATE_M = 1e7           # 10,000 km: beyond it a map-frame coordinate is no building's
 
 __all__ = ["wall_endpoints", "to_json", "to_geojson", "occupancy", "write_nav2", "read_nav2", "write_json",
-           "FREE", "OCCUPIED", "UNKNOWN"]
+           "check_landmarks", "nav2_paths", "FREE", "OCCUPIED", "UNKNOWN", "MAX_COORDINATE_M"]
 
 FREE, OCCUPIED, UNKNOWN = 254, 0, 205
 OCCUPIED_THRESH, FREE_THRESH = 0.65, 0.196
@@ -117,15 +118,48 @@ def occupancy(landmarks: list[LandmarkEstimate], resolution_m: float = 0.05, mar
     return grid, (x0, y0)
 
 
-def write_nav2(stem: str | Path, grid: np.ndarray, resolution_m: float, origin_m) -> tuple[Path, Path]:
-    """``stem.pgm`` and ``stem.yaml`` for nav2's map_server (trinary)."""
-    stem = Path(stem)
-    stem.parent.mkdir(parents=True, exist_ok=True)
+def check_landmarks(landmarks: list[LandmarkEstimate], where: str) -> None:
+    """A DatasetError naming the landmark unless every number a map file would hold is
+    finite and every coordinate within :data:`MAX_COORDINATE_M` of the origin."""
+    from .dataset import DatasetError
+
+    for i, lm in enumerate(landmarks):
+        what = f"{where}: landmarks[{i}] (id {lm.id}, {lm.type})"
+        mean = np.asarray(lm.mean, dtype=float)
+        cov = np.asarray(lm.covariance, dtype=float)
+        extent = np.asarray(lm.extent_m if lm.extent_m else (0.0, 0.0), dtype=float)
+        values = {"position": mean, "covariance": cov, "extent": extent, "radius": np.asarray([lm.radius_m], float)}
+        for name, v in values.items():
+            if not np.all(np.isfinite(v)):
+                raise DatasetError(f"{what}: its {name} is not finite")
+        if mean.shape != (2,) or cov.shape != (2, 2):
+            raise DatasetError(f"{what}: expected a position of 2 numbers and a 2 x 2 covariance")
+        far = max(abs(float(mean[0])), float(np.max(np.abs(extent))), abs(lm.radius_m)) if lm.type == "plane" \
+            else max(float(np.max(np.abs(mean))), abs(lm.radius_m))
+        if far > MAX_COORDINATE_M:
+            raise DatasetError(f"{what}: {far:.3g} m from the origin, beyond {MAX_COORDINATE_M:g} m: not a map of a place")
+
+
+def nav2_paths(path: str | Path) -> tuple[Path, Path]:
+    """The image and YAML files of a nav2 map written to ``path``: the YAML is ``path``
+    itself when it ends in ``.yaml`` or ``.yml``, else ``path`` + ``.yaml``; the image is
+    beside it with ``.pgm`` for that suffix. Every other dot of the name is kept
+    (``site.v2.yaml`` gives ``site.v2.pgm``)."""
+    path = Path(path)
+    if path.suffix.lower() in (".yaml", ".yml"):
+        return path.with_name(path.name[: -len(path.suffix)] + ".pgm"), path
+    return path.with_name(path.name + ".pgm"), path.with_name(path.name + ".yaml")
+
+
+def write_nav2(path: str | Path, grid: np.ndarray, resolution_m: float, origin_m) -> tuple[Path, Path]:
+    """The image (PGM) and YAML of a nav2 map_server map (trinary), named as
+    :func:`nav2_paths` names them; returns both paths."""
+    pgm, meta = nav2_paths(path)
+    pgm.parent.mkdir(parents=True, exist_ok=True)
     img = np.full(grid.shape, UNKNOWN, dtype=np.uint8)
     img[grid == 0] = FREE
     img[grid >= 100 * OCCUPIED_THRESH] = OCCUPIED
     img = np.flipud(img)                              # image row 0 is the top of the map
-    pgm, meta = stem.with_suffix(".pgm"), stem.with_suffix(".yaml")
     with open(pgm, "wb") as f:
         f.write(b"P5\n%d %d\n255\n" % (img.shape[1], img.shape[0]))
         f.write(img.tobytes())
@@ -174,14 +208,17 @@ def read_json(path: str | Path) -> list[LandmarkEstimate]:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise DatasetError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path}: not JSON ({exc})") from None
+    except (ValueError, RecursionError) as exc:       # not JSON, not UTF-8, nested beyond reason
+        raise DatasetError(f"{path}: not JSON ({type(exc).__name__}: {str(exc)[:80] or 'nested too deep'})") from None
     if not isinstance(doc, dict) or doc.get("format") != "irmap-feature-map":
         raise DatasetError(f"{path}: not an irmap feature map (format irmap-feature-map)")
     if doc.get("version") != 1:
         raise DatasetError(f"{path}: feature map version {doc.get('version')!r}; this irmap reads 1")
     out = []
-    for i, item in enumerate(doc.get("landmarks", [])):
+    items = doc.get("landmarks", [])
+    if not isinstance(items, list):
+        raise DatasetError(f"{path}: landmarks: expected a list")
+    for i, item in enumerate(items):
         try:
             kind = item["type"]
             if kind == "plane":
@@ -195,10 +232,15 @@ def read_json(path: str | Path) -> list[LandmarkEstimate]:
                 extent = None
             cov = np.asarray(item["covariance"], float).reshape(2, 2)
             radius = float(item.get("radius_m", 0.0))
-            out.append(LandmarkEstimate(int(item["id"]), kind, mean, cov, int(item.get("sightings", 0)), True,
-                                        extent, radius))
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            if kind not in ("plane", "corner", "edge", "cylinder"):
+                raise ValueError(f"unknown type {kind!r}")
+            ident, seen = item["id"], item.get("sightings", 0)
+            if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2 ** 63 for v in (ident, seen)):
+                raise ValueError("id and sightings must be non-negative integers")
+            out.append(LandmarkEstimate(ident, kind, mean, cov, seen, True, extent, radius))
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError) as exc:
             raise DatasetError(f"{path}: landmarks[{i}]: malformed ({exc})") from None
+    check_landmarks(out, str(path))
     return out
 
 

@@ -366,6 +366,9 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
     processes that detect ahead of the mapper (:func:`detect_stream`, which fills
     ``counts``); the map is the same.
     """
+    from irmap_robot.config import parse_yaml
+
+    from .config import FILES
     from .sessionlog import LogError, LogReader
     from .surfaces import from_embedded, read_reference_file
 
@@ -373,9 +376,37 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
     h = reader.header
     if not isinstance(h.get("config"), dict):
         raise LogError(f"{log_path}: the header holds no session config")
-    files = h.get("files") if isinstance(h.get("files"), dict) else {}
-    cfg = session_config(h["config"], f"{log_path}: header: config", Path("."), files=files, overrides=overrides,
-                         refs=refs, replaying=True)
+    # the files' texts come from the header (irmap's defaults for those it lacks), their YAML
+    # checked here so that an error names the log; a file a log names is never opened
+    files = h.get("files", {})
+    if not isinstance(files, dict):
+        raise LogError(f"{log_path}: header: files: expected the texts of the {', '.join(FILES)} files")
+    for k in FILES:
+        text = files.get(k)
+        if text is not None and not isinstance(text, str):
+            raise LogError(f"{log_path}: header: files.{k}: expected the file's text, got {type(text).__name__}")
+        if text is not None:
+            parse_yaml(text, f"{log_path}: header: files.{k}")
+    where = f"{log_path}: header: config"
+    raw = apply_overrides(h["config"], overrides, where)
+    world = raw.get("world")
+    name = world.get("materials_from", "targets.yaml") if isinstance(world, dict) else "targets.yaml"
+    if name != "targets.yaml":
+        logged = h["config"].get("world")
+        given = isinstance(logged, dict) and logged.get("materials_from", "targets.yaml") == name
+        raise ConfigError(f"{where if given else '--set'}: world.materials_from: a replay takes the world's "
+                          f"materials from the log's own targets text (targets.yaml), not from {name!r}: "
+                          "it opens no file a log names")
+    try:
+        cfg = session_config(raw, where, Path("."), files=files, refs=refs, replaying=True)
+    except ConfigError as exc:
+        # session_config reads the header's texts from temporary files: name the log instead
+        import re
+        import tempfile
+
+        text = re.sub(rf"^{re.escape(tempfile.gettempdir())}/[^/]+/({'|'.join(FILES)})\.yaml: ",
+                      lambda m: f"{log_path}: header: files.{m.group(1)}: ", str(exc))
+        raise ConfigError(text) from None
     offset = (h.get("rig") or {}).get("table_offset_m") if isinstance(h.get("rig"), dict) else None
     if isinstance(offset, list) and len(offset) == 2 and all(isinstance(v, (int, float)) and math.isfinite(v)
                                                              and abs(v) < 100 for v in offset):
@@ -444,33 +475,32 @@ def _replayed(cfg: SessionConfig, session: Session, detected, with_map: bool):
 
 def _scan_items(reader, cfg: SessionConfig, log_path):
     """The log's scan records as (index, reading, odometry, true pose, time, dead-reckoned
-    pose), streamed; a record that does not parse is added to ``reader.skipped``."""
-    from .sessionlog import Skipped, decode_mv
+    pose), streamed, in strictly increasing index. A record that fails its checks
+    (:func:`~irmap.sessionlog.parse_scan`), or whose index repeats or goes back (a duplicated
+    line would otherwise be fused twice), is added to ``reader.skipped`` with its line and
+    the reason, like a damaged line."""
+    from .sessionlog import RecordError, Skipped, parse_scan
 
-    for rec in reader.records():
+    last = None
+    for line, offset, rec in reader.located():
         if rec.get("record") != "scan":
             continue
         try:
-            n = int(rec["n_sensors"])
-            count = int(rec["count"])
-            if n != cfg.n_sensors:
-                raise ValueError(f"{n} sensor(s), the session has {cfg.n_sensors}")
-            mean = decode_mv(rec["mean_mv"], (n, count))
-            std = decode_mv(rec["std_mv"], (n, count))
-            angles = scan_angles_rad(rec["start_mdeg"], rec["step_mdeg"], count)
-            odo = np.asarray(rec["odometry"], dtype=float).reshape(3)
-            true_pose = None if rec.get("true_pose") is None else np.asarray(rec["true_pose"], float).reshape(3)
-            here = None if rec.get("odometry_pose") is None else np.asarray(rec["odometry_pose"], float).reshape(3)
-            index = int(rec["index"])
-            time_s = float(rec.get("time_s") or 0.0)
-            if not (np.all(np.isfinite(odo)) and (here is None or np.all(np.isfinite(here)))):
-                raise ValueError("odometry is not finite")
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            reader.skipped.append(Skipped(-1, -1, f"scan record {rec.get('index')!r}: {exc}"))
+            scan = parse_scan(rec, cfg.n_sensors)
+        except RecordError as exc:
+            reader.skipped.append(Skipped(line, offset, f"scan record: {exc}"))
             continue
-        if (rec["start_mdeg"], rec["step_mdeg"], count) != (cfg.scan.start_mdeg, cfg.scan.step_mdeg, cfg.scan.count):
-            raise ConfigError(f"{log_path}: scan {index} has other table angles than the session's scan settings")
-        yield index, ScanReading(angles, mean, std), odo, true_pose, time_s, here
+        if last is not None and scan.index <= last:
+            what = "repeats" if scan.index == last else "comes after"
+            reader.skipped.append(Skipped(line, offset, f"scan {scan.index} {what} scan {last}: "
+                                                        "a scan index must increase"))
+            continue
+        if (scan.start_mdeg, scan.step_mdeg, scan.count) != (cfg.scan.start_mdeg, cfg.scan.step_mdeg, cfg.scan.count):
+            raise ConfigError(f"{log_path}: scan {scan.index} has other table angles than the session's scan settings")
+        last = scan.index
+        angles = scan_angles_rad(scan.start_mdeg, scan.step_mdeg, scan.count)
+        yield (scan.index, ScanReading(angles, scan.mean_v, scan.std_v), scan.odometry, scan.true_pose, scan.time_s,
+               scan.odometry_pose)
 
 
 def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:

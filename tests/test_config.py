@@ -70,3 +70,88 @@ def test_unreadable_and_malformed_files(tmp_path):
     bad.write_text("- just\n- a list\n")
     with pytest.raises(ConfigError, match="top level must be a mapping"):
         load_sensor_config(bad)
+
+
+# -- hostile documents (issue 18; the command-line cases are in test_hostile.py) ----------------------
+@pytest.mark.parametrize("text,message", [
+    ("seed: 1\nseed: 2\n", r"f\.yaml: seed: a duplicate key \(line 2; first at line 1\)"),
+    ("mapping:\n  mode: slam\n  mode: known\n", r"f\.yaml: mapping\.mode: a duplicate key \(line 3"),
+    ("walls:\n  - {material: wood, material: oak}\n", r"walls\[0\]\.material: a duplicate key"),
+    ("a: &a [*a]\n", r"a\[0\]: an alias that refers to itself"),
+    ("when: 2024-01-01\n", r"when: a !!timestamp value"),
+    ("blob: !!binary aGVsbG8=\n", r"blob: a !!binary value"),
+    ("cmd: !!python/object/apply:os.system [ls]\n", r"cmd: a !!python/object/apply:os.system value"),
+    ("a: " + "[" * 40 + "]" * 40 + "\n", r"a(\[0\])+: nested deeper than 32 levels"),
+    ("a: " + "[" * 5000 + "]" * 5000 + "\n", r"f\.yaml: nested deeper than 32 levels"),
+    ("a: x\x00\n", r"f\.yaml: character 5: #x0000 is not text"),
+])
+def test_a_hostile_document_is_one_line_naming_the_key(text, message):
+    from irmap_robot.config import parse_yaml
+
+    with pytest.raises(ConfigError, match=message) as exc:
+        parse_yaml(text, "f.yaml")
+    assert "\n" not in str(exc.value)
+
+
+def test_merge_keys_and_shared_aliases_are_still_read():
+    from irmap_robot.config import parse_yaml
+
+    doc = parse_yaml("base: &b {diffuse: 1.0, specular: 0.1}\nwood: {<<: *b, specular: 0.8}\nalso: *b\n", "f.yaml")
+    assert doc["wood"] == {"diffuse": 1.0, "specular": 0.8} and doc["also"] == doc["base"]
+
+
+def test_an_alias_bomb_is_refused_before_it_is_built():
+    import time
+
+    from irmap_robot.config import MAX_VALUES, parse_yaml
+
+    levels = ["a: &a [" + ", ".join(["lol"] * 9) + "]"]
+    levels += [f"{c}: &{c} [{', '.join(['*' + p] * 9)}]" for p, c in zip("abcdefgh", "bcdefghi")]   # 9^9 values
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match=f"f.yaml: f: holds more than {MAX_VALUES} values once its aliases"):
+        parse_yaml("\n".join(levels), "f.yaml")
+    assert time.perf_counter() - t0 < 2
+
+
+def test_a_file_that_is_not_utf8_or_too_large_is_refused_by_name(tmp_path, monkeypatch):
+    import irmap_robot.config as rc
+
+    bad = tmp_path / "sensor.yaml"
+    bad.write_bytes(b"emitter: \xff\xfe\n")
+    with pytest.raises(ConfigError, match=r"sensor\.yaml: not UTF-8 text \(byte 9\)"):
+        load_sensor_config(bad)
+    monkeypatch.setattr(rc, "MAX_CONFIG_BYTES", 100)
+    bad.write_text("# " + "x" * 200 + "\n")
+    with pytest.raises(ConfigError, match=r"sensor\.yaml: larger than"):
+        load_sensor_config(bad)
+
+
+@pytest.mark.parametrize("point", ["[1.0e+300, 0]", "[0, -2.0e+8]"])
+def test_coordinates_beyond_1000_km_are_refused(point):
+    from irmap_robot.config import Section, parse_yaml
+
+    with pytest.raises(ConfigError, match=r"f\.yaml: start\.position_cm: expected \[x, y\] in cm within 1e\+08"):
+        Section(parse_yaml(f"start: {{position_cm: {point}}}", "f.yaml"), "f.yaml").section("start").points_one(
+            "position_cm")
+
+
+@pytest.mark.parametrize("item,message", [
+    ("=5", r"--set '=5': expected KEY=VALUE"),
+    ("a..b=1", r"--set 'a\.\.b=1': expected KEY=VALUE"),
+    ("mode", r"--set 'mode': expected KEY=VALUE"),
+    ("seed={a: 1, a: 2}", r"--set seed: a: a duplicate key"),
+    ("mapping.mode.x=1", r"--set mapping\.mode\.x: mode is not a section in cfg"),
+])
+def test_bad_overrides_name_set(item, message):
+    from irmap.config import apply_overrides
+
+    with pytest.raises(ConfigError, match=message):
+        apply_overrides({"mapping": {"mode": "slam"}}, [item], "cfg")
+
+
+def test_overrides_trim_their_key_and_leave_the_mapping_alone():
+    from irmap.config import apply_overrides
+
+    raw = {"mapping": {"mode": "slam"}}
+    assert apply_overrides(raw, [" mapping . mode =known"], "cfg") == {"mapping": {"mode": "known"}}
+    assert raw == {"mapping": {"mode": "slam"}}

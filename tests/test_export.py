@@ -57,3 +57,38 @@ def test_nav2_map_reloads_to_the_occupancy_written(tmp_path):
     col = int((0.9 - origin[0]) / 0.05)
     row = int((-0.7 - origin[1]) / 0.05)
     assert grid[row, col] == 100
+
+
+# -- names and absurd maps (issue 18; the command-line cases are in test_hostile.py) ------------------
+@pytest.mark.parametrize("given,pgm,meta", [
+    ("site.v2.yaml", "site.v2.pgm", "site.v2.yaml"),
+    ("site.v2.YML", "site.v2.pgm", "site.v2.YML"),
+    ("site.v2", "site.v2.pgm", "site.v2.yaml"),
+    ("room", "room.pgm", "room.yaml"),
+])
+def test_nav2_files_keep_every_dot_of_the_name(tmp_path, given, pgm, meta):
+    from irmap.export import nav2_paths
+
+    assert nav2_paths(tmp_path / given) == (tmp_path / pgm, tmp_path / meta)
+    grid, origin = occupancy(sample_map(), 0.05)
+    assert write_nav2(tmp_path / given, grid, 0.05, origin) == (tmp_path / pgm, tmp_path / meta)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([pgm, meta])
+
+
+@pytest.mark.parametrize("change,message", [
+    (lambda m: m[2].mean.__setitem__(0, 1e308), r"landmarks\[2\] \(id 2, corner\): 1e\+308 m from the origin"),
+    (lambda m: m[4].mean.__setitem__(1, math.nan), r"landmarks\[4\] \(id 4, cylinder\): its position is not finite"),
+    (lambda m: m[0].mean.__setitem__(0, -2e7), r"landmarks\[0\] \(id 0, plane\): 2e\+07 m from the origin"),
+    (lambda m: m[1].covariance.__setitem__((0, 0), math.inf), r"landmarks\[1\].*its covariance is not finite"),
+])
+def test_absurd_landmarks_are_refused_naming_them(change, message):
+    from irmap.dataset import DatasetError
+    from irmap.export import check_landmarks
+
+    landmarks = sample_map()
+    check_landmarks(landmarks, "map")
+    landmarks = [LandmarkEstimate(lm.id, lm.type, lm.mean.copy(), lm.covariance.copy(), lm.sightings, True,
+                                  lm.extent_m) for lm in landmarks]
+    change(landmarks)
+    with pytest.raises(DatasetError, match="^map: " + message):
+        check_landmarks(landmarks, "map")

@@ -454,19 +454,30 @@ def target_world(kind: str, range_m: float, azimuth_rad: float, targets: TargetS
 
 
 # -- worlds from configuration -------------------------------------------------------------
-def world_from_config(section: Section, base_dir=None) -> World:
+def world_from_config(section: Section, base_dir=None, allowed: dict | None = None) -> World:
     """A world from a ``world:`` section: ``room`` (a polygon seen from inside), ``walls``
     (polylines), ``pillars`` (polygons seen from outside) and ``cylinders``; materials
-    from ``materials`` or from the targets file named by ``materials_from``."""
+    from ``materials`` or from the targets file named by ``materials_from`` (next to
+    ``base_dir``, else among irmap's defaults). ``allowed``: when given, the only names
+    ``materials_from`` may take, each with the file it stands for (a replayed log's:
+    ``{"targets.yaml": the file of its header's targets text}``); any other name is refused
+    and nothing else is opened."""
     from pathlib import Path
 
     if section.has("materials"):
         materials = materials_from_config(section.section("materials"))
     else:
-        name = section.string("materials_from", "targets.yaml")
-        path = Path(base_dir or ".") / name
-        if not path.exists():
-            path = default_config_path(name)
+        name = section.raw("materials_from", "targets.yaml")
+        if allowed is not None:
+            if not isinstance(name, str) or name not in allowed:
+                raise section.error("materials_from", f"may only be {', '.join(sorted(allowed))} here (no other "
+                                                      f"file is opened), got {name!r}")
+            path = Path(allowed[name])
+        else:
+            name = section.string("materials_from", "targets.yaml")
+            path = Path(base_dir or ".") / name
+            if not path.exists():
+                path = default_config_path(name)
         materials = load_targets(path).materials
     shapes = []
 
