@@ -111,6 +111,7 @@ class RoomDetection(Detection):
     radius_m: float = 0.0
     fit_rms_v: float = 0.0
     peak_v: float = 0.0
+    cut_short_only: bool = False     # a wall's top fitted above the residual allowance: kept only if cut short
 
 
 class _Best(NamedTuple):
@@ -141,7 +142,7 @@ class DetectorSettings:
 
     floor_sigmas: float = 5.0               # a reading below this many noise sigmas is nothing
     prominence_floors: float = 2.0          # the smallest hump, in floors
-    faint_fraction: float = 1.0             # a return whose peak is below this fraction of the dimmest
+    faint_fraction: float = 1.55            # a return whose peak is below this fraction of the dimmest
     #                                         reference's peak (the farthest scan of the dimmest type) is undecided
     rms_sigmas: float = 3.0                 # a fit's residual allowance: this many noise sigmas ...
     rms_fraction: float = 0.01              # ... plus this fraction of the return's peak
@@ -159,6 +160,7 @@ class DetectorSettings:
     #                                         whose bearing is within this of their valley
     narrow_top_fraction: float = 0.5        # a pole's hump on a background is fitted where it reads this much of its peak
     narrow_rms_factor: float = 2.5          # ... to this many times the ordinary residual allowance
+    cut_short_rms_fraction: float = 0.04    # a face cut short, fitted on its top, to this fraction of its peak more
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -269,9 +271,16 @@ class Detector:
         for k, (r, d) in enumerate(zip(rets, singles)):
             if d is not None and d.type == "plane":
                 found = self._cliff_edges(angles_rad, scan_v, r, d, circular)
-                ends += [edge for _, _, edge in found if edge is not None]
-                if found:
-                    singles[k] = self._cut_short(d, found)
+                cut = self._cut_short(d, found) if found else d
+                if d.cut_short_only and cut is d:
+                    singles[k] = _undecided(d)       # its top's misfit is not a face's cut short
+                    continue
+                if not d.cut_short_only:
+                    # (a face fitted on its top only makes no edges: its range and bearing are
+                    # pulled by the misfit, and its ends' edges were biased by as much: the
+                    # corridor's pillars' edges 0.2-0.4 cm off became 0.6-0.9)
+                    ends += [edge for _, _, edge in found if edge is not None]
+                singles[k] = dataclasses.replace(cut, cut_short_only=False)
         out = [d for d in singles if d is not None]
         out += self._corners(angles_rad, scan_v, rets, singles, circular)
         out += ends
@@ -402,6 +411,15 @@ class Detector:
         rms, k, range_m, az, variant, per_type = found[:6]
         azimuth = wrap(centre + az)
         farthest = float(self.libraries[variant][TARGET_TYPES[k]].range_m.max())
+        # a wall's top that fits within a looser allowance: a face cut short by cliffs, whose
+        # top the beam's tails still leave by a little, a fraction of its light (no reference
+        # has a face so narrow);
+        # kept only if cliffs show it to be one (:meth:`detect`), with a cut-short face's
+        # covariance
+        loose = limit + self.settings.cut_short_rms_fraction * peak
+        relaxed = from_core and limit < rms <= loose
+        if relaxed:
+            limit = loose
         if rms > limit or range_m > farthest:
             return RoomDetection(UNDECIDED, math.nan, azimuth, np.full(4, 0.25), np.diag([np.inf, np.inf]),
                                  variant.name, 0.0)
@@ -428,7 +446,7 @@ class Detector:
             cov = loo
         cov = cov * near_limit(rms, limit)
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
-                             variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
+                             variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak, relaxed)
 
     def _narrow_on_background(self, sub, mask, centre_rad, limit_v) -> RoomDetection | None:
         """A cylinder's narrow hump standing on a broader one (a pipe in front of a wall), or None.
@@ -555,6 +573,12 @@ class Detector:
             post = a.posterior[0] * b.posterior[0]
             out.append(RoomDetection("corner", r, az, np.array([1.0 - post, post, 0.0, 0.0]), cov, None, 0.0))
         return out
+
+
+def _undecided(d: RoomDetection) -> RoomDetection:
+    """``d`` made undecided: no type, no range, at its bearing."""
+    return RoomDetection(UNDECIDED, math.nan, d.azimuth_rad, np.full(4, 0.25), np.diag([np.inf, np.inf]),
+                         d.variant, 0.0, d.fit_rms_v, d.peak_v)
 
 
 def _top(scan_v: np.ndarray, mask: np.ndarray, fraction: float) -> np.ndarray:

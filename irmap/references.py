@@ -16,7 +16,7 @@ from .dataset import DatasetError, ScanSet
 from .detection import TARGET_TYPES
 from .features import central, cog, noise_level
 
-__all__ = ["ReferenceLibrary", "TypeReferences"]
+__all__ = ["ReferenceLibrary", "TypeReferences", "reading_noise_v"]
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,13 @@ class TypeReferences:
     cog_rad: np.ndarray
     cog_v: np.ndarray
     saturated: np.ndarray
+
+
+def reading_noise_v(intensity_v: np.ndarray) -> float:
+    """The noise of one reading of references ``(n, s, p)``: the median of each row's
+    :func:`~irmap.features.noise_level` (rows with none left out; 0 when none has any)."""
+    noise = [noise_level(v) for v in intensity_v.reshape(-1, intensity_v.shape[-1])]
+    return float(np.median([n for n in noise if n > 0])) if any(n > 0 for n in noise) else 0.0
 
 
 class ReferenceLibrary:
@@ -60,10 +67,7 @@ class ReferenceLibrary:
         self.n_sensors = refs.n_sensors
         self.angles_rad = refs.scan_angle_rad
         self.saturation_v = float(refs.intensity_v.max()) if saturation_v is None else float(saturation_v)
-        noise = [noise_level(v) for v in refs.intensity_v.reshape(-1, refs.intensity_v.shape[-1])]
-        self.noise_v = float(np.median([n for n in noise if n > 0])) if any(n > 0 for n in noise) else 0.0
-        if noise_v is not None:
-            self.noise_v = float(noise_v)
+        self.noise_v = reading_noise_v(refs.intensity_v) if noise_v is None else float(noise_v)
         self.saturation_tol_v = max(3 * self.noise_v, 1e-3 * self.saturation_v)
         self._by_type = {t: self._build(t, refs.scan_angle_rad, refs.intensity_v) for t in TARGET_TYPES}
         self._grid_cache: dict = {}

@@ -33,7 +33,7 @@ from .config import ReferenceFile, SessionConfig
 from .dataset import DatasetError, ScanSet, load, save
 from .detector import Detector, Variant
 from .protocol import Grid, Lab
-from .references import ReferenceLibrary
+from .references import ReferenceLibrary, reading_noise_v
 
 __all__ = ["variant_references", "window_grid", "file_variants", "libraries", "build_detector", "embedded",
            "from_embedded", "ReferenceSet"]
@@ -130,8 +130,8 @@ def read_reference_file(ref: ReferenceFile) -> ReferenceSet:
     naming the file when it cannot be read."""
     npz = Path(ref.path)
     if npz.suffix != ".npz":
-        npz = npz.with_suffix(".npz")
-    sidecar = npz.with_suffix(".json")
+        npz = npz.with_name(npz.name + ".npz")          # a dot inside the name stays in it
+    sidecar = npz.with_name(npz.stem + ".json")
     try:
         a, b = npz.read_bytes(), sidecar.read_bytes()
     except FileNotFoundError as exc:
@@ -187,6 +187,11 @@ def _resampled(ds: ScanSet, window: Grid, floor_v: float, where: str, window_deg
                                intensity_std_v=None if ds.intensity_std_v is None else on(ds.intensity_std_v))
 
 
+def _library(ds: ScanSet, window: Grid, floor_v: float, where: str, window_deg: float) -> ReferenceLibrary:
+    """The library of ``ds`` on the window, with the noise of its readings on its own grid."""
+    return ReferenceLibrary(_resampled(ds, window, floor_v, where, window_deg), noise_v=reading_noise_v(ds.intensity_v))
+
+
 def file_variants(rs: ReferenceSet, window: Grid, n_sensors: int, window_deg: float) -> dict[Variant, ReferenceLibrary]:
     """The variants of one reference dataset on the window: the surface unturned (all four
     types), and one edge variant per turn it holds. DatasetError naming the file for a
@@ -211,25 +216,23 @@ def file_variants(rs: ReferenceSet, window: Grid, n_sensors: int, window_deg: fl
     if radius is None:
         raise DatasetError(f"{where}: no cylinder radius: the dataset's meta lacks cylinder_radius_m (calibrate "
                            "with --cylinder-radius-cm, or give cylinder_radius_cm beside its path in references.datasets)")
-    # the noise of one reading, on the dataset's own grid (resampling changes it)
-    noise = ReferenceLibrary(plain).noise_v
-    floor = 5.0 * noise
-    base = _resampled(plain, window, floor, where, window_deg)
-    out = {Variant(rs.surface, radius): ReferenceLibrary(base, noise_v=noise)}
+    # each variant's noise is that of its own references, on the dataset's own grid (resampling changes it)
+    floor = 5.0 * reading_noise_v(plain.intensity_v)
+    out = {Variant(rs.surface, radius): _library(plain, window, floor, where, window_deg)}
     for yaw in sorted(set(turn[turn != 0].tolist())):
-        edges = _resampled(ds.select(turn == yaw), window, floor, where, window_deg)
+        edges = ds.select(turn == yaw)
         if np.any(edges.truth_type != "edge"):
             raise DatasetError(f"{where}: only edges may be turned (truth_orientation_rad), found a "
                                f"{edges.truth_type[edges.truth_type != 'edge'][0]}")
-        keep = base.select(base.truth_type != "edge")
-        merged = ScanSet(base.scan_angle_rad, np.concatenate([keep.intensity_v, edges.intensity_v]),
+        keep = plain.select(plain.truth_type != "edge")
+        merged = ScanSet(plain.scan_angle_rad, np.concatenate([keep.intensity_v, edges.intensity_v]),
                          np.concatenate([keep.truth_type, edges.truth_type]),
                          np.concatenate([keep.truth_range_m, edges.truth_range_m]),
-                         np.zeros(keep.n_scans + edges.n_scans), base.sensor_names, base.separation_m,
+                         np.zeros(keep.n_scans + edges.n_scans), plain.sensor_names, plain.separation_m,
                          None if keep.intensity_std_v is None or edges.intensity_std_v is None
                          else np.concatenate([keep.intensity_std_v, edges.intensity_std_v]),
-                         None, {**base.meta, "edge_orientation_deg": math.degrees(yaw)}, where)
-        out[Variant(rs.surface, radius, float(yaw))] = ReferenceLibrary(merged, noise_v=noise)
+                         None, {**plain.meta, "edge_orientation_deg": math.degrees(yaw)}, where)
+        out[Variant(rs.surface, radius, float(yaw))] = _library(merged, window, floor, where, window_deg)
     return out
 
 
@@ -276,6 +279,8 @@ def from_embedded(rec: dict, where: str) -> ReferenceSet:
         surface, digest = str(rec["surface"]), str(rec["sha256"])
         radius = rec.get("cylinder_radius_m")
         radius = None if radius is None else float(radius)
+        if radius is not None and not 0 < radius < 10:
+            raise ValueError(f"cylinder_radius_m {radius!r} is not a radius in metres")
     except (KeyError, TypeError, ValueError) as exc:
         raise DatasetError(f"{where}: a references record is damaged ({exc})") from None
     if hashlib.sha256(a + b).hexdigest() != digest:
