@@ -111,7 +111,6 @@ class RoomDetection(Detection):
     radius_m: float = 0.0
     fit_rms_v: float = 0.0
     peak_v: float = 0.0
-    cut_short_only: bool = False     # a wall's top fitted above the residual allowance: kept only if cut short
 
 
 class _Best(NamedTuple):
@@ -160,7 +159,6 @@ class DetectorSettings:
     #                                         whose bearing is within this of their valley
     narrow_top_fraction: float = 0.5        # a pole's hump on a background is fitted where it reads this much of its peak
     narrow_rms_factor: float = 2.5          # ... to this many times the ordinary residual allowance
-    cut_short_rms_fraction: float = 0.04    # a face cut short, fitted on its top, to this fraction of its peak more
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -271,16 +269,9 @@ class Detector:
         for k, (r, d) in enumerate(zip(rets, singles)):
             if d is not None and d.type == "plane":
                 found = self._cliff_edges(angles_rad, scan_v, r, d, circular)
-                cut = self._cut_short(d, found) if found else d
-                if d.cut_short_only and cut is d:
-                    singles[k] = _undecided(d)       # its top's misfit is not a face's cut short
-                    continue
-                if not d.cut_short_only:
-                    # (a face fitted on its top only makes no edges: its range and bearing are
-                    # pulled by the misfit, and its ends' edges were biased by as much: the
-                    # corridor's pillars' edges 0.2-0.4 cm off became 0.6-0.9)
-                    ends += [edge for _, _, edge in found if edge is not None]
-                singles[k] = dataclasses.replace(cut, cut_short_only=False)
+                ends += [edge for _, _, edge in found if edge is not None]
+                if found:
+                    singles[k] = self._cut_short(d, found)
         out = [d for d in singles if d is not None]
         out += self._corners(angles_rad, scan_v, rets, singles, circular)
         out += ends
@@ -411,15 +402,6 @@ class Detector:
         rms, k, range_m, az, variant, per_type = found[:6]
         azimuth = wrap(centre + az)
         farthest = float(self.libraries[variant][TARGET_TYPES[k]].range_m.max())
-        # a wall's top that fits within a looser allowance: a face cut short by cliffs, whose
-        # top the beam's tails still leave by a little, a fraction of its light (no reference
-        # has a face so narrow);
-        # kept only if cliffs show it to be one (:meth:`detect`), with a cut-short face's
-        # covariance
-        loose = limit + self.settings.cut_short_rms_fraction * peak
-        relaxed = from_core and limit < rms <= loose
-        if relaxed:
-            limit = loose
         if rms > limit or range_m > farthest:
             return RoomDetection(UNDECIDED, math.nan, azimuth, np.full(4, 0.25), np.diag([np.inf, np.inf]),
                                  variant.name, 0.0)
@@ -446,7 +428,7 @@ class Detector:
             cov = loo
         cov = cov * near_limit(rms, limit)
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
-                             variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak, relaxed)
+                             variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
 
     def _narrow_on_background(self, sub, mask, centre_rad, limit_v) -> RoomDetection | None:
         """A cylinder's narrow hump standing on a broader one (a pipe in front of a wall), or None.
@@ -573,12 +555,6 @@ class Detector:
             post = a.posterior[0] * b.posterior[0]
             out.append(RoomDetection("corner", r, az, np.array([1.0 - post, post, 0.0, 0.0]), cov, None, 0.0))
         return out
-
-
-def _undecided(d: RoomDetection) -> RoomDetection:
-    """``d`` made undecided: no type, no range, at its bearing."""
-    return RoomDetection(UNDECIDED, math.nan, d.azimuth_rad, np.full(4, 0.25), np.diag([np.inf, np.inf]),
-                         d.variant, 0.0, d.fit_rms_v, d.peak_v)
 
 
 def _top(scan_v: np.ndarray, mask: np.ndarray, fraction: float) -> np.ndarray:

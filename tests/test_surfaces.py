@@ -206,3 +206,34 @@ def test_a_log_with_no_world_replays_from_reference_files_alone_the_same_map_eve
         maps.append((out / "map.json").read_bytes())
     assert maps[0] == maps[1] and b'"landmarks"' in maps[0]
     assert "against the ground truth" not in capsys.readouterr().out      # no world: no truth, no metrics
+
+
+# -- a rig of the matrix, end to end --------------------------------------------------------------
+def test_a_rig_of_the_matrix_calibrated_as_a_user_would_then_mapped(tmp_path, capsys):
+    """The narrower, dimmer rig: its references made with irmap calibrate --fixture, then a
+    short session mapped with them alone and the shipped settings: every feature in reach
+    (the references' own reach) found, nothing else."""
+    from irmap.rigs import load_rig
+
+    rig = load_rig("narrow-dim")
+    sensor, targets = rig.write(tmp_path / "rig")
+    refs = []
+    for material in ("white_paint", "wood"):
+        out = tmp_path / material
+        assert main(["calibrate", "--fixture", "--rig", "dual", "--sensor", str(sensor), "--targets", str(targets),
+                     "--surface", material, "--cylinder-radius-cm", "4.8", "--half-width-deg", "75",
+                     "--step-deg", "0.3", "--types", "plane,corner,edge,cylinder", "--out", str(out)]) == 0
+        refs += ["--refs", f"{out}.npz"]
+    capsys.readouterr()
+    out = tmp_path / "session"
+    assert main(["run", "--config", str(ROOM), "--set", SHORT, "--set", f"sensor={sensor}", "--set",
+                 f"targets={targets}", "--no-rerun", "-q", "--out", str(out)] + refs) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["features_in_reach"] >= 3 and m["recall"] == 1.0 and m["precision"] == 1.0
+    assert m["wall_rho_mae_cm"] < 0.5 and m["final_pose_error_cm"] < 2.0
+    header = json.loads((out / "session.jsonl").read_text().splitlines()[0].split(" ", 1)[1])
+    assert {r["surface"] for r in header["references"]} == {"white_paint", "wood"}
+    # the rig is dimmer: its reach, where its calibration lost each type, is its own (the
+    # built-in sensor's painted plane reaches 75 cm)
+    reach = {r["type"]: r["farthest_cm"] for r in load(tmp_path / "white_paint.npz").meta["reach"]}
+    assert 40 < reach["plane"] < 70
