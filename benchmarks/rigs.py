@@ -155,6 +155,48 @@ def table(results: dict, seeds: list[int]) -> str:
     return "\n".join(lines)
 
 
+def picture(results: dict, seeds: list[int], path: Path) -> None:
+    """The matrix as a PNG: recall per (rig, session), red where a target is missed (recall
+    under 95 %, precision under 100 %, points over 1 cm, walls over 0.5 cm or 0.5 deg, final
+    pose over 2 cm); each cell names the figures that miss."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rigs = list(dict.fromkeys(r for r, _ in results))
+    sessions = list(dict.fromkeys(s for _, s in results))
+    limits = {"recall": (0.95, min), "precision": (1.0, min), "point_rmse_cm": (1.0, max),
+              "wall_rho_mae_cm": (0.5, max), "wall_phi_mae_deg": (0.5, max), "final_pose_error_cm": (2.0, max)}
+    short = {"recall": "recall", "precision": "precision", "point_rmse_cm": "points", "wall_rho_mae_cm": "rho",
+             "wall_phi_mae_deg": "phi", "final_pose_error_cm": "pose"}
+    fig, ax = plt.subplots(figsize=(1.9 * len(sessions) + 1.5, 0.85 * len(rigs) + 1.2))
+    grid = np.full((len(rigs), len(sessions)), np.nan)
+    for (rig, session), runs in results.items():
+        i, j = rigs.index(rig), sessions.index(session)
+        recall = float(np.mean([r["recall"] for r in runs]))
+        grid[i, j] = recall
+        missed = []
+        for k, (limit, worse) in limits.items():
+            v = [r[k] for r in runs if r.get(k) is not None]
+            if not v:
+                continue
+            m = float(np.mean(v))
+            if (worse is min and m < limit - 1e-12) or (worse is max and m > limit):
+                missed.append(short[k])
+        ax.text(j, i, f"{recall * 100:.0f} %" + ("\n" + ", ".join(missed) if missed else ""), ha="center",
+                va="center", fontsize=8, color="black")
+    ax.imshow(grid, cmap="RdYlGn", vmin=0.5, vmax=1.0, aspect="auto")
+    ax.set_xticks(range(len(sessions)), sessions, rotation=20, ha="right")
+    ax.set_yticks(range(len(rigs)), rigs)
+    ax.set_title(f"Recall of the features in reach, seeds {seeds[0]}-{seeds[-1]} (means); below it, "
+                 "the targets missed", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0-19")
@@ -166,7 +208,17 @@ def main():
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a config setting for every run (to compare settings on seeds not reported)")
     ap.add_argument("--calibrate-only", action="store_true", help="make the rigs' references, map nothing")
+    ap.add_argument("--png", metavar="OUT.png", help="draw the matrix (e.g. docs/figures/rig_matrix.png)")
+    ap.add_argument("--from-json", metavar="IN.json", help="print and draw a matrix saved with --json, run nothing")
     args = ap.parse_args()
+    if args.from_json:
+        saved = json.loads(Path(args.from_json).read_text())
+        results = {tuple(k.split("/", 1)): v for k, v in saved.items()}
+        seeds = sorted({r["seed"] for v in results.values() for r in v})
+        print(table(results, seeds))
+        if args.png:
+            picture(results, seeds, Path(args.png))
+        return
     seeds = _seeds(args.seeds)
     rigs = [load_rig(n) for n in args.rigs.split(",")]
     sessions = args.sessions.split(",")
@@ -191,6 +243,8 @@ def main():
     print(f"{len(tasks)} runs in {time.perf_counter() - t0:.0f} s on {args.workers} workers")
     if args.json:
         Path(args.json).write_text(json.dumps({f"{r}/{s}": v for (r, s), v in results.items()}, indent=1))
+    if args.png:
+        picture(results, seeds, Path(args.png))
 
 
 if __name__ == "__main__":

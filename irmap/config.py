@@ -174,9 +174,10 @@ def parse_refs(items: list[str]) -> tuple[ReferenceFile, ...]:
     out = []
     for item in items:
         surface, sep, p = item.partition("=")
-        if not sep:
+        named = bool(sep) and "/" not in surface and "\\" not in surface     # else a path with "=" in it
+        if not named:
             surface, p = None, item
-        if not p or (sep and not surface):
+        if not p or (named and not surface):
             raise ConfigError(f"--refs {item!r}: expected PATH or SURFACE=PATH")
         out.append(ReferenceFile(Path(p), surface or None))
     return tuple(out)
@@ -210,7 +211,7 @@ def session_config(data: dict, where: str, base: Path, files: dict | None = None
         protocol = load_protocol_config(resolved["protocols"])
         world = None
         truth = None
-        seed = root.integer("seed", minimum=0)
+        seed = root.integer("seed", minimum=0, maximum=2 ** 63 - 1)
         r = root.section("robot")
         st = r.section("start")
         start = np.array([*st.points_one("position_cm"), st.angle("heading_deg")])
@@ -305,8 +306,9 @@ def _variants(ref: Section, where: str, targets: TargetSet) -> list[Variant]:
                               exclusive_minimum=True, maximum=1000.0)
         variants.append(Variant(name, cyl_radius))
         turns = v.raw("edge_orientations_deg", [])
-        if not isinstance(turns, list) or not all(isinstance(x, (int, float)) and abs(x) < 90 for x in turns):
-            raise v.error("edge_orientations_deg", f"expected a list of angles within +-90 deg, got {turns!r}")
+        if not isinstance(turns, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                  and abs(x) < 90 for x in turns) or len(set(turns)) < len(turns):
+            raise v.error("edge_orientations_deg", f"expected a list of distinct angles within +-90 deg, got {turns!r}")
         variants += [Variant(name, cyl_radius, math.radians(x)) for x in turns if x != 0]
         v.done()
     return variants
@@ -324,7 +326,7 @@ def _datasets(ref: Section, where: str, base: Path) -> list[ReferenceFile]:
         d = Section(item, where, f"references.datasets[{i}]")
         p = Path(d.string("path"))
         surface = d.string("surface") if d.has("surface") else None
-        radius = d.length("cylinder_radius_cm", minimum=0.0, exclusive_minimum=True, maximum=1000.0) \
+        radius = d.length("cylinder_radius_cm", minimum=0.0, exclusive_minimum=True, maximum=999.0) \
             if d.has("cylinder_radius_cm") else None
         d.done()
         out.append(ReferenceFile(p if p.is_absolute() else base / p, surface, radius))
@@ -340,8 +342,8 @@ def _detector_settings(d: Section) -> DetectorSettings:
     d.done()
     try:
         return DetectorSettings(**values)
-    except ValueError as exc:
-        raise d.error(str(exc).split(" ")[0].split(".")[-1], str(exc)) from None
+    except ValueError as exc:                # "detector.KEY must be ...": named once
+        raise ConfigError(f"{d._where}: {exc}") from None
 
 
 def _spread(sc: Section, t: str) -> Spread:

@@ -35,6 +35,11 @@ FORMAT_NAME = "irmap-scanset"
 FORMAT_VERSION = 1
 
 
+MAX_ARRAY_BYTES = 2 ** 31     # 2 GiB of arrays at most (a quarter of a million two-sensor scans of 500)
+_ARRAYS = ("scan_angle_rad", "intensity_v", "intensity_std_v", "truth_type", "truth_range_m", "truth_azimuth_rad",
+           "truth_reflectivity", "truth_orientation_rad")
+
+
 class DatasetError(ValueError):
     """A dataset file is missing, corrupt or inconsistent."""
 
@@ -234,7 +239,15 @@ def load(path: str | Path) -> ScanSet:
         raise DatasetError(f"{sidecar}: meta must be a JSON object")
     try:
         with np.load(npz, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
+            # the arrays' sizes once decompressed, checked before any is read (a small archive
+            # may hold a huge one); only the format's arrays are read
+            size = sum(i.file_size for i in z.zip.infolist())
+            if size > MAX_ARRAY_BYTES:
+                raise DatasetError(f"{npz}: its arrays hold {size:,} bytes once decompressed, more than "
+                                   f"{MAX_ARRAY_BYTES:,}: not a dataset irmap reads")
+            arrays = {k: z[k] for k in z.files if k in _ARRAYS}
+    except DatasetError:
+        raise
     except FileNotFoundError:
         raise DatasetError(f"{npz}: missing") from None
     except Exception as exc:  # zipfile, pickle and format errors all mean a corrupt file

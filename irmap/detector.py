@@ -2,8 +2,9 @@
 
 A room is made of several materials, and a painted wall (Lambertian) returns a far broader
 hump than the papers' varnished wood, so the detector holds one reference library per
-*surface variant* (a material, and for cylinders a radius), each made the papers' way: one
-scan per type and range. For every return of a scan (:mod:`irmap.segmentation`) it fits
+*surface variant* (a material, and for cylinders a radius), each one scan per type and range,
+simulated or calibrated on a rig (:mod:`irmap.surfaces`). Every level it works with is read
+off them (:class:`DetectorSettings`). For every return of a scan (:mod:`irmap.segmentation`) it fits
 each variant's plane, edge and cylinder references to the return's own positions (the rest
 of the window is masked, so a neighbour's hump does not count), the irmap ``best`` method
 of :mod:`irmap.classify.best`. The best type over all variants wins; the softmax of the fit
@@ -188,8 +189,8 @@ class Detector:
 
     The levels derived (volts): ``noise_v`` (the references' noise, the largest of the
     libraries'), ``floor_v`` (nothing below it), ``prominence_v`` (the smallest hump),
-    ``min_peak_v`` (a return fainter than every type's farthest reference is too faint to
-    localise: undecided), ``rms_v`` with ``rms_fraction`` (a fit whose residual RMS exceeds
+    ``min_peak_v`` (``faint_fraction`` of the dimmest farthest reference's peak: a fainter
+    return is too faint to localise, undecided), ``rms_v`` with ``rms_fraction`` (a fit whose residual RMS exceeds
     ``rms_v + rms_fraction * peak`` is undecided: it explains the return no better than a
     neighbour or a mixed surface would; below it, the covariance grows as the residual nears
     it, :func:`near_limit`); ``max_parallax_rad``, the largest lag between a pair's sensors
@@ -496,7 +497,10 @@ class Detector:
             lo, hi = int(on[0]), int(on[-1])
             peak = float(sub[k].max())
             for end, inward in ((lo, 1), (hi, -1)):
-                if sub[k, end + inward * n_in] >= self.cliff_fraction * peak:
+                inside = end + inward * n_in
+                if not lo <= inside <= hi:
+                    continue                    # the return is narrower than the look inside
+                if sub[k, inside] >= self.cliff_fraction * peak:
                     found = True
                     if inward > 0:
                         out[k, lo:lo + cut] = False

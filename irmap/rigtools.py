@@ -468,6 +468,9 @@ def _surface(args, targets, kinds):
     """(targets the fixture scans, the surface name or None, the cylinder radius in m)."""
     from irmap_robot.world import TARGET_TYPES
 
+    if args.cylinder_radius_cm is None and not args.fixture and "cylinder" in kinds:
+        raise ToolError("--cylinder-radius-cm: give the radius of the cylinder you will place (a real rig's "
+                        "targets are yours; irmap cannot know it)")
     radius = (targets.cylinder_radius_m if args.cylinder_radius_cm is None else
               _number(args.cylinder_radius_cm, "--cylinder-radius-cm", "a radius in cm") / 100)
     name = args.surface
@@ -480,7 +483,7 @@ def _surface(args, targets, kinds):
                                 f"(it has {', '.join(targets.materials)})")
             m = targets.materials[name]
             targets = dataclasses.replace(targets, material={k: m for k in TARGET_TYPES})
-    else:
+    elif args.fixture:                   # the simulated targets' material, when they share one
         names = {targets.material[k].name for k in kinds}
         name = names.pop() if len(names) == 1 else None
     return dataclasses.replace(targets, cylinder_radius_m=radius), name, radius

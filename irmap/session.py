@@ -237,7 +237,8 @@ def header_record(cfg: SessionConfig, rig_info, seed: int, detector: Detector | 
         # the datasets are in the log itself: a replay reads them from there, never from a path
         ref = dict(config.get("references") or {})
         ref.pop("datasets", None)
-        ref.pop("variants", None) if not cfg.variants else None
+        if not cfg.variants:
+            ref.pop("variants", None)        # replaced by --refs: the log's surfaces are its datasets
         config["references"] = ref
     return {"record": "header", "format": FORMAT, "version": VERSION, "seed": seed,
             "config_name": Path(cfg.source).name, "config": config, "files": cfg.files,
@@ -312,6 +313,9 @@ def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | Non
     from .surfaces import embedded, read_reference_file
 
     sets = [read_reference_file(r) for r in cfg.datasets]
+    if rig.info.n_sensors != cfg.n_sensors:
+        raise ConfigError(f"{cfg.source}: robot.sensors: the config says {cfg.n_sensors}, the rig "
+                          f"({rig.info.name}) reports {rig.info.n_sensors}")
     detector = detector or build_detector(cfg, progress, sets)
     offset = tuple(float(v) for v in rig.info.table_offset_m)
     if offset != tuple(cfg.table_offset_m):
@@ -417,11 +421,17 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
     else:
         sets = [from_embedded(rec, str(log_path)) for rec in _references_records(reader)]
         listed = h.get("references") or []
-        if isinstance(listed, list) and len(listed) > len(sets):
+        listed = [d for d in listed if isinstance(d, dict)] if isinstance(listed, list) else []
+        held = {(rs.surface, rs.sha256) for rs in sets}
+        missing = [d for d in listed if (d.get("surface"), d.get("sha256")) not in held]
+        if missing:
             want = ", ".join(f"{d.get('surface')} ({d.get('name')}, sha256 {str(d.get('sha256'))[:12]})"
-                             for d in listed if isinstance(d, dict))
+                             for d in missing)
             raise LogError(f"{log_path}: the log was mapped with reference datasets it does not hold: {want}; "
                            "give them with --refs PATH")
+        if len(sets) != len(listed):
+            raise LogError(f"{log_path}: the log holds {len(sets)} reference dataset(s) where its header lists "
+                           f"{len(listed)}")
     cfg = dataclasses.replace(cfg, datasets=())          # a logged config's paths are never opened
     if on_config:
         on_config(cfg)

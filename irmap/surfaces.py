@@ -35,8 +35,10 @@ from .detector import Detector, Variant
 from .protocol import Grid, Lab
 from .references import ReferenceLibrary, reading_noise_v
 
-__all__ = ["variant_references", "window_grid", "file_variants", "libraries", "build_detector", "embedded",
-           "from_embedded", "ReferenceSet"]
+__all__ = ["variant_references", "window_grid", "read_reference_file", "file_variants", "libraries",
+           "build_detector", "embedded", "from_embedded", "ReferenceSet", "cylinder_radius"]
+
+MAX_RADIUS_M = 10.0          # a cylinder's radius beyond this is no table leg or pipe
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,10 +143,18 @@ def read_reference_file(ref: ReferenceFile) -> ReferenceSet:
     ds = load(npz)                                    # validated: shape, finite, labels
     surface = ref.surface or ds.meta.get("surface") or npz.stem
     radius = ref.cylinder_radius_m
-    if radius is None and isinstance(ds.meta.get("cylinder_radius_m"), (int, float)):
-        radius = float(ds.meta["cylinder_radius_m"])
+    if radius is None and ds.meta.get("cylinder_radius_m") is not None:
+        radius = cylinder_radius(ds.meta["cylinder_radius_m"], f"{sidecar}: meta.cylinder_radius_m")
     digest = hashlib.sha256(a + b).hexdigest()
     return ReferenceSet(str(surface), digest, a, b, str(npz), radius)
+
+
+def cylinder_radius(value, where: str) -> float:
+    """``value`` as a cylinder's radius in metres: a number in (0, MAX_RADIUS_M); else
+    DatasetError naming ``where``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < MAX_RADIUS_M:
+        raise DatasetError(f"{where}: expected a cylinder's radius in metres, in (0, {MAX_RADIUS_M:g}), got {value!r}")
+    return float(value)
 
 
 def _dataset(rs: ReferenceSet) -> ScanSet:
@@ -192,10 +202,12 @@ def _library(ds: ScanSet, window: Grid, floor_v: float, where: str, window_deg: 
     return ReferenceLibrary(_resampled(ds, window, floor_v, where, window_deg), noise_v=reading_noise_v(ds.intensity_v))
 
 
-def file_variants(rs: ReferenceSet, window: Grid, n_sensors: int, window_deg: float) -> dict[Variant, ReferenceLibrary]:
+def file_variants(rs: ReferenceSet, window: Grid, n_sensors: int, window_deg: float,
+                  floor_sigmas: float = 5.0) -> dict[Variant, ReferenceLibrary]:
     """The variants of one reference dataset on the window: the surface unturned (all four
     types), and one edge variant per turn it holds. DatasetError naming the file for a
-    dataset that cannot serve this session."""
+    dataset that cannot serve this session (its grid may be narrower than the window only
+    where its references have fallen to the detector's floor, ``floor_sigmas`` of its noise)."""
     ds = _dataset(rs)
     where = rs.path
     if ds.n_sensors != n_sensors:
@@ -217,7 +229,7 @@ def file_variants(rs: ReferenceSet, window: Grid, n_sensors: int, window_deg: fl
         raise DatasetError(f"{where}: no cylinder radius: the dataset's meta lacks cylinder_radius_m (calibrate "
                            "with --cylinder-radius-cm, or give cylinder_radius_cm beside its path in references.datasets)")
     # each variant's noise is that of its own references, on the dataset's own grid (resampling changes it)
-    floor = 5.0 * reading_noise_v(plain.intensity_v)
+    floor = floor_sigmas * reading_noise_v(plain.intensity_v)
     out = {Variant(rs.surface, radius): _library(plain, window, floor, where, window_deg)}
     for yaw in sorted(set(turn[turn != 0].tolist())):
         edges = ds.select(turn == yaw)
@@ -243,7 +255,8 @@ def libraries(cfg: SessionConfig, sets: list[ReferenceSet] | None = None, progre
     sets = [read_reference_file(r) for r in cfg.datasets] if sets is None else sets
     libs = _simulated(cfg, window, progress)
     for rs in sets:
-        for v, lib in file_variants(rs, window, cfg.n_sensors, math.degrees(cfg.window_rad)).items():
+        for v, lib in file_variants(rs, window, cfg.n_sensors, math.degrees(cfg.window_rad),
+                                    cfg.detector.floor_sigmas).items():
             if v in libs:
                 raise DatasetError(f"{rs.path}: surface {v.name} is already known (from another dataset or "
                                    "references.variants): give each surface one name")
@@ -278,9 +291,7 @@ def from_embedded(rec: dict, where: str) -> ReferenceSet:
         b = base64.b64decode(rec["json_b64"], validate=True)
         surface, digest = str(rec["surface"]), str(rec["sha256"])
         radius = rec.get("cylinder_radius_m")
-        radius = None if radius is None else float(radius)
-        if radius is not None and not 0 < radius < 10:
-            raise ValueError(f"cylinder_radius_m {radius!r} is not a radius in metres")
+        radius = None if radius is None else cylinder_radius(radius, f"{where}: references {surface!r}")
     except (KeyError, TypeError, ValueError) as exc:
         raise DatasetError(f"{where}: a references record is damaged ({exc})") from None
     if hashlib.sha256(a + b).hexdigest() != digest:

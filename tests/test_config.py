@@ -155,3 +155,12 @@ def test_overrides_trim_their_key_and_leave_the_mapping_alone():
     raw = {"mapping": {"mode": "slam"}}
     assert apply_overrides(raw, [" mapping . mode =known"], "cfg") == {"mapping": {"mode": "known"}}
     assert raw == {"mapping": {"mode": "slam"}}
+
+
+def test_an_integer_too_large_for_a_float_is_one_line_naming_the_key(tmp_path, capsys):
+    from irmap.cli import main
+
+    code = main(["run", "--config", "configs/room.yaml", "--set", "mapping.gate_probability=" + "9" * 400,
+                 "--no-rerun", "-q", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "mapping.gate_probability" in err and "too large" in err

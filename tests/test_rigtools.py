@@ -62,6 +62,10 @@ def test_calibrate_prompts_for_each_placement_and_skips_on_s(tmp_path, capsys, m
 
 def test_rig_errors_are_one_line_with_exit_status_2(tmp_path, capsys):
     assert main(["calibrate", "--port", str(tmp_path / "ttyNONE"), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()                 # a real rig's cylinder: only the user knows it
+    assert err.count("\n") == 0 and "--cylinder-radius-cm: give the radius" in err
+    assert main(["calibrate", "--port", str(tmp_path / "ttyNONE"), "--cylinder-radius-cm", "4.8",
+                 "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "cannot open the serial port" in err and "ttyNONE" in err
     assert main(["calibrate", "--fixture", "--types", "sphere", "--out", str(tmp_path / "x")]) == 2

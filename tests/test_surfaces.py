@@ -5,6 +5,7 @@ that repeats its first angle; a rig of the matrix calibrated and mapped end to e
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -237,3 +238,18 @@ def test_a_rig_of_the_matrix_calibrated_as_a_user_would_then_mapped(tmp_path, ca
     # built-in sensor's painted plane reaches 75 cm)
     reach = {r["type"]: r["farthest_cm"] for r in load(tmp_path / "white_paint.npz").meta["reach"]}
     assert 40 < reach["plane"] < 70
+
+
+def test_a_reference_files_cylinder_radius_must_be_a_radius(simulated, tmp_path):
+    for bad in (-0.02, True, 12.0, "4.8"):
+        ds = as_dataset(simulated, "wood")
+        path = save(dataclasses.replace(ds, meta={**ds.meta, "cylinder_radius_m": bad}), tmp_path / "odd")
+        with pytest.raises(DatasetError, match="meta.cylinder_radius_m: expected a cylinder's radius"):
+            read_reference_file(ReferenceFile(path))
+
+
+def test_refs_take_a_surface_only_before_an_equals_sign_outside_the_path():
+    from irmap.config import parse_refs
+
+    assert parse_refs(["wood=a/b.npz", "data/run=3/wood.npz"]) == (
+        ReferenceFile(Path("a/b.npz"), "wood"), ReferenceFile(Path("data/run=3/wood.npz"), None))

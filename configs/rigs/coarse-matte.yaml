@@ -3,7 +3,7 @@
 # references are calibrated on a 0.5 deg grid and resampled onto the scans' step.
 #
 # A test rig of the matrix (benchmarks/rigs.py): its keys are laid over configs/sensor.yaml
-# (sensor:) and over configs/targets.yaml's materials (materials:).
+# (sensor:); specular_factor multiplies every material's specular lobe.
 description: 1 deg scan steps with a repeated end, a third of the specular lobe
 specular_factor: 0.33
 scan: {start_deg: -180, step_deg: 1.0, count: 361}

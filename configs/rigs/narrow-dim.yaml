@@ -3,7 +3,7 @@
 # Its returns are narrower and dimmer, so every type's reach is shorter.
 #
 # A test rig of the matrix (benchmarks/rigs.py): its keys are laid over configs/sensor.yaml
-# (sensor:) and over configs/targets.yaml's materials (materials:).
+# (sensor:); specular_factor multiplies every material's specular lobe.
 description: narrower beam, half the gain
 sensor:
   emitter: {half_power_angle_deg: 2.2}

@@ -3,7 +3,7 @@
 # back more from the surface's normal, less from its diffuse part).
 #
 # A test rig of the matrix (benchmarks/rigs.py): its keys are laid over configs/sensor.yaml
-# (sensor:) and over configs/targets.yaml's materials (materials:).
+# (sensor:); specular_factor multiplies every material's specular lobe.
 description: twice the noise, three times the specular lobe
 sensor:
   electronics: {noise_sigma_v: 0.2}

@@ -3,7 +3,7 @@
 # brighter (saturated nearer by), its reach longer.
 #
 # A test rig of the matrix (benchmarks/rigs.py): its keys are laid over configs/sensor.yaml
-# (sensor:) and over configs/targets.yaml's materials (materials:).
+# (sensor:); specular_factor multiplies every material's specular lobe.
 description: wider beam, twice the gain
 sensor:
   emitter: {half_power_angle_deg: 6.5}

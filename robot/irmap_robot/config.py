@@ -119,6 +119,8 @@ def parse_yaml(text: str, where: str) -> Any:
         raise ConfigError(f"{where}: {exc}") from None
     except RecursionError:
         raise ConfigError(f"{where}: nested deeper than {MAX_DEPTH} levels") from None
+    except ValueError as exc:                    # an integer beyond Python's digit limit, say
+        raise ConfigError(f"{where}: {exc}") from None
     except yaml.reader.ReaderError as exc:
         char = exc.character if isinstance(exc.character, int) else ord(exc.character[:1] or "\0")
         raise ConfigError(f"{where}: character {exc.position + 1}: #x{char:04x} is not text a config "
@@ -215,7 +217,10 @@ class Section:
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(key, f"expected a number, got {value!r}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:                    # an integer of hundreds of digits
+            raise self.error(key, "expected a number, got an integer too large for one") from None
         if not math.isfinite(value):
             raise self.error(key, f"expected a finite number, got {value!r}")
         if minimum is not None and (value < minimum or (exclusive_minimum and value == minimum)):
