@@ -75,4 +75,7 @@ def summary(steps: list[Step], metrics: dict | None, seconds: float) -> str:
             nees = metrics.get("pose_nees_mean")
             lines.append(f"  final pose error {cm('final_pose_error_cm')}, {deg('final_heading_error_deg')}"
                          + (f"; mean pose NEES {nees:.2f} (3 expected)" if nees is not None else ""))
+        if metrics.get("surfaces_without_references"):
+            lines.append(f"  out of reach for want of references: every feature of "
+                         f"{', '.join(metrics['surfaces_without_references'])}")
     return "\n".join(lines)

@@ -300,6 +300,11 @@ def session_metrics(cfg: SessionConfig, detector: Detector, steps: list[Step]) -
     nis = [v for s in steps for v in s.nis]
     m["nis_mean"] = float(np.mean(nis)) if nis else None
     m["seed"] = cfg.seed
+    # a surface of the world no reference is made of is out of reach everywhere: said, since a
+    # misnamed surface (--refs NAME=...) would otherwise pass as a room with nothing to find
+    known = {v.material for v in detector.libraries}
+    used = {mat for w in cfg.truth.walls for mat in w.materials} | {p.material for p in cfg.truth.points}
+    m["surfaces_without_references"] = sorted(used - known)
     return m
 
 

@@ -231,6 +231,8 @@ def test_a_rig_of_the_matrix_calibrated_as_a_user_would_then_mapped(tmp_path, ca
                  f"targets={targets}", "--no-rerun", "-q", "--out", str(out)] + refs) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["features_in_reach"] >= 3 and m["recall"] == 1.0 and m["precision"] == 1.0
+    assert m["surfaces_without_references"] == ["aluminium"]          # the cabinet and the pipe
+    assert "out of reach for want of references: every feature of aluminium" in capsys.readouterr().out
     assert m["wall_rho_mae_cm"] < 0.5 and m["final_pose_error_cm"] < 2.0
     header = json.loads((out / "session.jsonl").read_text().splitlines()[0].split(" ", 1)[1])
     assert {r["surface"] for r in header["references"]} == {"white_paint", "wood"}
