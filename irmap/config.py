@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,13 +21,13 @@ import numpy as np
 from shapely.geometry import LineString, Point
 from shapely.ops import unary_union
 
-from irmap_robot.config import ConfigError, Section, default_config_path, load_yaml, read_text
+from irmap_robot.config import ConfigError, Section, default_config_path, load_yaml, read_text, text_section
 from irmap_robot.rig import OdometryNoise, SimulatedRig, scan_angles_rad
-from irmap_robot.sensor import SensorConfig, load_sensor_config
-from irmap_robot.world import TARGET_TYPES, TargetSet, World, load_targets, world_from_config
+from irmap_robot.sensor import SensorConfig, sensor_config_from_section
+from irmap_robot.world import TARGET_TYPES, TargetSet, World, targets_from_section, world_from_config
 
 from .detector import DetectorSettings, Spread, Variant
-from .protocol import ProtocolConfig, load_protocol_config
+from .protocol import ProtocolConfig, protocol_config_from_section
 from .truth import Truth, features
 
 __all__ = ["ScanPlan", "ReferenceFile", "SessionConfig", "load_session", "session_config", "parse_refs",
@@ -184,87 +183,90 @@ def parse_refs(items: list[str]) -> tuple[ReferenceFile, ...]:
 
 
 def session_config(data: dict, where: str, base: Path, files: dict | None = None, overrides: list[str] | None = None,
-                   refs: list[str] | None = None, replaying: bool = False) -> SessionConfig:
+                   refs: list[str] | None = None, replaying: bool = False, files_where: str = "") -> SessionConfig:
     """A session config from its mapping ``data``; ``where`` names it in messages, ``base`` is
     the folder its file names are relative to. ``files``: texts of the sensor, targets and
     protocols files to use instead of reading them (a replayed log's; missing ones are
-    irmap's defaults); ``replaying``: a logged session, which needs no trajectory and no
-    world or rig."""
+    irmap's defaults), named ``{files_where}files.KEY`` in messages; ``replaying``: a logged
+    session, which needs no trajectory and no world or rig."""
     raw = apply_overrides(data, overrides, where)
     root = Section(raw, where)
     texts: dict = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        if files is not None:
-            resolved = {}
-            for k in FILES:
-                root.raw(k, None)
-                text = files.get(k)
-                if not isinstance(text, str):
-                    text = default_config_path(f"{k}.yaml").read_text(encoding="utf-8")
-                resolved[k] = Path(tmp) / f"{k}.yaml"
-                resolved[k].write_text(text, encoding="utf-8")
-                texts[k] = text
-        else:
-            resolved = {k: _file(root, k, base, texts) for k in FILES}
-        sensor = load_sensor_config(resolved["sensor"])
-        targets = load_targets(resolved["targets"])
-        protocol = load_protocol_config(resolved["protocols"])
-        world = None
-        truth = None
-        seed = root.integer("seed", minimum=0, maximum=2 ** 63 - 1)
-        r = root.section("robot")
-        st = r.section("start")
-        start = np.array([*st.points_one("position_cm"), st.angle("heading_deg")])
-        st.done()
-        radius = r.length("radius_cm", 0.0, minimum=0.0)
-        off = r.raw("table_offset_cm")
-        if not (isinstance(off, list) and len(off) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                                                and math.isfinite(v) and abs(v) < 1e4 for v in off)):
-            raise r.error("table_offset_cm", f"expected [forward, left] in cm, got {off!r}")
-        offset = (off[0] / 100.0, off[1] / 100.0)
-        n_sensors = r.integer("sensors", minimum=1, maximum=2)
-        r.done()
-        if replaying and not root.has("trajectory"):
-            waypoints, step = np.zeros((0, 2)), 1.0
-        else:
-            t = root.section("trajectory")
-            waypoints = np.array(t.points("waypoints_cm", minimum=1))
-            step = t.length("step_cm", minimum=1.0)
-            t.done()
-        scan = _scan_plan(root.section("scan"))
-        odometry = OdometryNoise.from_section(root.section("odometry"))
-        ref = root.section("references")
-        ref_seed = ref.integer("seed", 0, minimum=0)
-        window = ref.angle("window_deg", minimum=20.0, maximum=120.0)
-        variants = _variants(ref, where, targets)
-        datasets = _datasets(ref, where, base)
-        if refs is not None:                       # --refs replaces the config's references
-            variants, datasets = (), parse_refs(refs)
-        if not variants and not datasets and not replaying:
-            raise ref.error("variants", "no surface to detect with: give variants (simulated), datasets "
-                                        "(reference files) or --refs")
-        sc = ref.section("sigma_scale", None)          # absent (older logs): the references' own spread
-        sigma_scale = {t: _spread(sc, t) for t in TARGET_TYPES}
-        sc.done()
-        ref.done()
-        detector = _detector_settings(root.section("detector", None))
-        m = root.section("mapping")
-        mode = m.choice("mode", ("slam", "known"))
-        confirm = m.integer("confirm_after", minimum=1)
-        gate = m.number("gate_probability", minimum=0.5, maximum=0.999999)
-        new = m.number("new_probability", minimum=gate, maximum=0.99999999)
-        m.done()
-        rig = None
-        if root.has("rig"):
-            rig = dict(root.section("rig")._data)
-        if root.has("world"):
-            # a replayed log's world takes its materials from the log's own targets text only
-            allowed = {"targets.yaml": resolved["targets"]} if files is not None else None
-            world = world_from_config(root.section("world"), base_dir=resolved["targets"].parent, allowed=allowed)
-            truth = features(world, start[:2])
-        elif rig is None and not replaying:
-            raise root.error("world", "missing (a simulated session needs a world; a real one a rig: port)")
-        root.done()
+    if files is not None:
+        sections = {}
+        for k in FILES:
+            root.raw(k, None)
+            text = files.get(k)
+            if isinstance(text, str):
+                sections[k] = text_section(text, f"{files_where}files.{k}")
+            else:
+                text = read_text(default_config_path(f"{k}.yaml"))
+                sections[k] = text_section(text, str(default_config_path(f"{k}.yaml")))
+            texts[k] = text
+        targets_dir = base
+    else:
+        paths = {k: _file(root, k, base, texts) for k in FILES}
+        sections = {k: text_section(texts[k], str(paths[k])) for k in FILES}
+        targets_dir = paths["targets"].parent          # where its materials_from is looked for
+    sensor = sensor_config_from_section(sections["sensor"])
+    targets = targets_from_section(sections["targets"])
+    protocol = protocol_config_from_section(sections["protocols"])
+    world = None
+    truth = None
+    seed = root.integer("seed", minimum=0, maximum=2 ** 63 - 1)
+    r = root.section("robot")
+    st = r.section("start")
+    start = np.array([*st.points_one("position_cm"), st.angle("heading_deg")])
+    st.done()
+    radius = r.length("radius_cm", 0.0, minimum=0.0)
+    off = r.raw("table_offset_cm")
+    if not (isinstance(off, list) and len(off) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                            and math.isfinite(v) and abs(v) < 1e4 for v in off)):
+        raise r.error("table_offset_cm", f"expected [forward, left] in cm, got {off!r}")
+    offset = (off[0] / 100.0, off[1] / 100.0)
+    n_sensors = r.integer("sensors", minimum=1, maximum=2)
+    r.done()
+    if replaying and not root.has("trajectory"):
+        waypoints, step = np.zeros((0, 2)), 1.0
+    else:
+        t = root.section("trajectory")
+        waypoints = np.array(t.points("waypoints_cm", minimum=1))
+        step = t.length("step_cm", minimum=1.0)
+        t.done()
+    scan = _scan_plan(root.section("scan"))
+    odometry = OdometryNoise.from_section(root.section("odometry"))
+    ref = root.section("references")
+    ref_seed = ref.integer("seed", 0, minimum=0)
+    window = ref.angle("window_deg", minimum=20.0, maximum=120.0)
+    variants = _variants(ref, where, targets)
+    datasets = _datasets(ref, where, base)
+    if refs is not None:                       # --refs replaces the config's references
+        variants, datasets = (), parse_refs(refs)
+    if not variants and not datasets and not replaying:
+        raise ref.error("variants", "no surface to detect with: give variants (simulated), datasets "
+                                    "(reference files) or --refs")
+    sc = ref.section("sigma_scale", None)          # absent (older logs): the references' own spread
+    sigma_scale = {t: _spread(sc, t) for t in TARGET_TYPES}
+    sc.done()
+    ref.done()
+    detector = _detector_settings(root.section("detector", None))
+    m = root.section("mapping")
+    mode = m.choice("mode", ("slam", "known"))
+    confirm = m.integer("confirm_after", minimum=1)
+    gate = m.number("gate_probability", minimum=0.5, maximum=0.999999)
+    new = m.number("new_probability", minimum=gate, maximum=0.99999999)
+    m.done()
+    rig = None
+    if root.has("rig"):
+        rig = dict(root.section("rig")._data)
+    if root.has("world"):
+        # a replayed log's world takes its materials from the log's own targets text only
+        allowed = {"targets.yaml": targets} if files is not None else None
+        world = world_from_config(root.section("world"), base_dir=targets_dir, allowed=allowed)
+        truth = features(world, start[:2])
+    elif rig is None and not replaying:
+        raise root.error("world", "missing (a simulated session needs a world; a real one a rig: port)")
+    root.done()
     cfg = SessionConfig(where, raw, texts, seed, world, truth, sensor, targets, protocol, start, radius, offset,
                         n_sensors, waypoints, step, scan, odometry, ref_seed, window, tuple(variants), tuple(datasets),
                         sigma_scale, detector, mode, confirm, gate, new, rig)

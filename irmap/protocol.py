@@ -29,7 +29,7 @@ from irmap_robot.world import TARGET_TYPES, TargetSet, load_targets, target_worl
 from .dataset import ScanSet
 from .features import central_reading, maxima
 
-__all__ = ["Grid", "ProtocolConfig", "load_protocol_config", "Lab", "STREAMS"]
+__all__ = ["Grid", "ProtocolConfig", "load_protocol_config", "protocol_config_from_section", "Lab", "STREAMS"]
 
 # Independent random streams per dataset kind: default_rng([seed, stream]).
 STREAMS = {"references-single": 1, "references-dual": 2, "paper-a": 3, "paper-b": 4}
@@ -87,7 +87,11 @@ def _grid(s: Section) -> Grid:
 
 def load_protocol_config(path: str | Path | None = None) -> ProtocolConfig:
     """Read a protocols YAML (the shipped ``protocols.yaml`` when ``path`` is None)."""
-    root = load_yaml(path or default_config_path("protocols.yaml"))
+    return protocol_config_from_section(load_yaml(path or default_config_path("protocols.yaml")))
+
+
+def protocol_config_from_section(root: Section) -> ProtocolConfig:
+    """The protocols config of a protocols YAML's top level."""
     d = root.section("detection")
     floor_v = d.number("floor_v", minimum=0.0, exclusive_minimum=True)
     search_max = d.length("search_max_cm", minimum=20.0)

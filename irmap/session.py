@@ -317,7 +317,8 @@ def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | Non
     from .sessionlog import LogWriter
     from .surfaces import embedded, read_reference_file
 
-    sets = [read_reference_file(r) for r in cfg.datasets]
+    # the datasets are read for the detector and for the log (a given detector without a log needs none)
+    sets = [read_reference_file(r) for r in cfg.datasets] if detector is None or log_path is not None else []
     if rig.info.n_sensors != cfg.n_sensors:
         raise ConfigError(f"{cfg.source}: robot.sensors: the config says {cfg.n_sensors}, the rig "
                           f"({rig.info.name}) reports {rig.info.n_sensors}")
@@ -375,8 +376,6 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
     processes that detect ahead of the mapper (:func:`detect_stream`, which fills
     ``counts``); the map is the same.
     """
-    from irmap_robot.config import parse_yaml
-
     from .config import FILES
     from .sessionlog import LogError, LogReader
     from .surfaces import from_embedded, read_reference_file
@@ -385,8 +384,8 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
     h = reader.header
     if not isinstance(h.get("config"), dict):
         raise LogError(f"{log_path}: the header holds no session config")
-    # the files' texts come from the header (irmap's defaults for those it lacks), their YAML
-    # checked here so that an error names the log; a file a log names is never opened
+    # the files' texts come from the header (irmap's defaults for those it lacks), read with
+    # the log named in their errors; a file a log names is never opened
     files = h.get("files", {})
     if not isinstance(files, dict):
         raise LogError(f"{log_path}: header: files: expected the texts of the {', '.join(FILES)} files")
@@ -394,8 +393,6 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
         text = files.get(k)
         if text is not None and not isinstance(text, str):
             raise LogError(f"{log_path}: header: files.{k}: expected the file's text, got {type(text).__name__}")
-        if text is not None:
-            parse_yaml(text, f"{log_path}: header: files.{k}")
     where = f"{log_path}: header: config"
     raw = apply_overrides(h["config"], overrides, where)
     world = raw.get("world")
@@ -406,16 +403,8 @@ def replay(log_path, overrides: list[str] | None = None, progress=None, on_step=
         raise ConfigError(f"{where if given else '--set'}: world.materials_from: a replay takes the world's "
                           f"materials from the log's own targets text (targets.yaml), not from {name!r}: "
                           "it opens no file a log names")
-    try:
-        cfg = session_config(raw, where, Path("."), files=files, refs=refs, replaying=True)
-    except ConfigError as exc:
-        # session_config reads the header's texts from temporary files: name the log instead
-        import re
-        import tempfile
-
-        text = re.sub(rf"^{re.escape(tempfile.gettempdir())}/[^/]+/({'|'.join(FILES)})\.yaml: ",
-                      lambda m: f"{log_path}: header: files.{m.group(1)}: ", str(exc))
-        raise ConfigError(text) from None
+    cfg = session_config(raw, where, Path("."), files=files, refs=refs, replaying=True,
+                         files_where=f"{log_path}: header: ")
     offset = (h.get("rig") or {}).get("table_offset_m") if isinstance(h.get("rig"), dict) else None
     if isinstance(offset, list) and len(offset) == 2 and all(isinstance(v, (int, float)) and math.isfinite(v)
                                                              and abs(v) < 100 for v in offset):

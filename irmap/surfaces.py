@@ -44,15 +44,17 @@ MAX_RADIUS_M = 10.0          # a cylinder's radius beyond this is no table leg o
 @dataclasses.dataclass(frozen=True)
 class ReferenceSet:
     """A reference dataset as a session used it: its surface name, the content hash of its two
-    files (sha256 of the .npz bytes, then the .json bytes), the files' bytes, and where it was
-    read from (for messages only)."""
+    files (sha256 of the .npz bytes, then the .json bytes), the files' bytes (for the log),
+    where it was read from (for messages only), its cylinder's radius, and the dataset read
+    from those bytes."""
 
     surface: str
     sha256: str
     npz: bytes
     sidecar: bytes
     path: str
-    cylinder_radius_m: float | None = None
+    cylinder_radius_m: float | None
+    dataset: ScanSet
 
 
 def window_grid(cfg: SessionConfig) -> Grid:
@@ -146,7 +148,7 @@ def read_reference_file(ref: ReferenceFile) -> ReferenceSet:
     if radius is None and ds.meta.get("cylinder_radius_m") is not None:
         radius = cylinder_radius(ds.meta["cylinder_radius_m"], f"{sidecar}: meta.cylinder_radius_m")
     digest = hashlib.sha256(a + b).hexdigest()
-    return ReferenceSet(str(surface), digest, a, b, str(npz), radius)
+    return ReferenceSet(str(surface), digest, a, b, str(npz), radius, ds)
 
 
 def cylinder_radius(value, where: str) -> float:
@@ -157,14 +159,20 @@ def cylinder_radius(value, where: str) -> float:
     return float(value)
 
 
-def _dataset(rs: ReferenceSet) -> ScanSet:
-    """The :class:`ScanSet` of a reference set's bytes."""
+def _dataset(npz: bytes, sidecar: bytes, where: str) -> ScanSet:
+    """The :class:`ScanSet` of a dataset's two files' bytes, ``where`` naming it in messages."""
     with tempfile.TemporaryDirectory() as tmp:
         stem = Path(tmp) / "references"
-        stem.with_suffix(".npz").write_bytes(rs.npz)
-        stem.with_suffix(".json").write_bytes(rs.sidecar)
-        ds = load(stem.with_suffix(".npz"))
-    return dataclasses.replace(ds, source=rs.path)
+        stem.with_suffix(".npz").write_bytes(npz)
+        stem.with_suffix(".json").write_bytes(sidecar)
+        try:
+            ds = load(stem.with_suffix(".npz"))
+        except DatasetError as exc:          # named as the user knows it, not by the temporary copy
+            message = str(exc)
+            for suffix in (".npz", ".json"):
+                message = message.replace(str(stem) + suffix, where)
+            raise DatasetError(message) from None
+    return dataclasses.replace(ds, source=where)
 
 
 def _resampled(ds: ScanSet, window: Grid, floor_v: float, where: str, window_deg: float) -> ScanSet:
@@ -208,17 +216,14 @@ def file_variants(rs: ReferenceSet, window: Grid, n_sensors: int, window_deg: fl
     types), and one edge variant per turn it holds. DatasetError naming the file for a
     dataset that cannot serve this session (its grid may be narrower than the window only
     where its references have fallen to the detector's floor, ``floor_sigmas`` of its noise)."""
-    ds = _dataset(rs)
+    ds = rs.dataset
     where = rs.path
     if ds.n_sensors != n_sensors:
         raise DatasetError(f"{where}: wrong sensors: the references hold {ds.n_sensors} sensor(s), "
                            f"the session's rig {n_sensors}")
-    if np.any(~np.isfinite(ds.truth_range_m)):
-        raise DatasetError(f"{where}: every reference scan needs its range (truth_range_m)")
     if n_sensors == 2 and not ds.separation_m > 0:
         raise DatasetError(f"{where}: a two-sensor reference set needs separation_m > 0")
-    turn = getattr(ds, "truth_orientation_rad", None)
-    turn = np.zeros(ds.n_scans) if turn is None else np.asarray(turn, dtype=float)
+    turn = np.zeros(ds.n_scans) if ds.truth_orientation_rad is None else np.asarray(ds.truth_orientation_rad, float)
     plain = ds.select(turn == 0)
     missing = [t for t in TARGET_TYPES if not np.any(plain.truth_type == t)]
     if missing:
@@ -296,4 +301,5 @@ def from_embedded(rec: dict, where: str) -> ReferenceSet:
         raise DatasetError(f"{where}: a references record is damaged ({exc})") from None
     if hashlib.sha256(a + b).hexdigest() != digest:
         raise DatasetError(f"{where}: the references of surface {surface!r} do not match their hash")
-    return ReferenceSet(surface, digest, a, b, f"{where} (references {rec.get('name', surface)!s})", radius)
+    path = f"{where} (references {rec.get('name', surface)!s})"
+    return ReferenceSet(surface, digest, a, b, path, radius, _dataset(a, b, path))

@@ -25,7 +25,7 @@ from typing import Any
 
 import yaml
 
-__all__ = ["ConfigError", "Section", "load_yaml", "parse_yaml", "read_text", "default_config_path", "MAX_CONFIG_BYTES",
+__all__ = ["ConfigError", "Section", "load_yaml", "parse_yaml", "text_section", "read_text", "default_config_path", "MAX_CONFIG_BYTES",
            "MAX_VALUES", "MAX_DEPTH", "MAX_COORDINATE_CM"]
 
 MAX_CONFIG_BYTES = 4 * 2 ** 20     # a config file, or a text a session log carries (the shipped ones: ~5 KiB)
@@ -154,12 +154,18 @@ def load_yaml(path: str | Path) -> "Section":
     file must be UTF-8 text of at most :data:`MAX_CONFIG_BYTES`, read as :func:`parse_yaml`
     reads a text."""
     path = Path(path)
-    data = parse_yaml(read_text(path), str(path))
+    return text_section(read_text(path), str(path))
+
+
+def text_section(text: str, where: str) -> "Section":
+    """A YAML text whose top level is a mapping, read as :func:`parse_yaml` reads it, as a
+    :class:`Section` named ``where`` in its messages (a file's path, or a log's field)."""
+    data = parse_yaml(text, where)
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
-        raise ConfigError(f"{path}: the top level must be a mapping of keys, got {type(data).__name__}")
-    return Section(data, str(path))
+        raise ConfigError(f"{where}: the top level must be a mapping of keys, got {type(data).__name__}")
+    return Section(data, where)
 
 
 class Section:

@@ -24,7 +24,7 @@ from .angles import wrap
 from .config import Section, default_config_path, load_yaml
 from .material import Material, lookup, materials_from_config
 
-__all__ = ["World", "Hits", "TARGET_TYPES", "TargetSet", "target_world", "load_targets", "load_world",
+__all__ = ["World", "Hits", "TARGET_TYPES", "TargetSet", "target_world", "load_targets", "targets_from_section", "load_world",
            "world_from_config"]
 
 TARGET_TYPES = ("plane", "corner", "edge", "cylinder")
@@ -387,7 +387,11 @@ class TargetSet:
 
 def load_targets(path=None) -> TargetSet:
     """Read a targets YAML (the shipped ``targets.yaml`` when ``path`` is None)."""
-    root = load_yaml(path or default_config_path("targets.yaml"))
+    return targets_from_section(load_yaml(path or default_config_path("targets.yaml")))
+
+
+def targets_from_section(root: Section) -> TargetSet:
+    """The targets and materials of a targets YAML's top level."""
     materials = materials_from_config(root.section("materials"))
     t = root.section("targets")
     sizes = {}
@@ -459,9 +463,9 @@ def world_from_config(section: Section, base_dir=None, allowed: dict | None = No
     (polylines), ``pillars`` (polygons seen from outside) and ``cylinders``; materials
     from ``materials`` or from the targets file named by ``materials_from`` (next to
     ``base_dir``, else among irmap's defaults). ``allowed``: when given, the only names
-    ``materials_from`` may take, each with the file it stands for (a replayed log's:
-    ``{"targets.yaml": the file of its header's targets text}``); any other name is refused
-    and nothing else is opened."""
+    ``materials_from`` may take, each with the file it stands for or its targets already
+    read (a replayed log's: ``{"targets.yaml": the TargetSet of its header's targets
+    text}``); any other name is refused and nothing else is opened."""
     from pathlib import Path
 
     if section.has("materials"):
@@ -472,13 +476,14 @@ def world_from_config(section: Section, base_dir=None, allowed: dict | None = No
             if not isinstance(name, str) or name not in allowed:
                 raise section.error("materials_from", f"may only be {', '.join(sorted(allowed))} here (no other "
                                                       f"file is opened), got {name!r}")
-            path = Path(allowed[name])
+            given = allowed[name]
+            materials = (given if isinstance(given, TargetSet) else load_targets(Path(given))).materials
         else:
             name = section.string("materials_from", "targets.yaml")
             path = Path(base_dir or ".") / name
             if not path.exists():
                 path = default_config_path(name)
-        materials = load_targets(path).materials
+            materials = load_targets(path).materials
     shapes = []
 
     def polygon(s: Section, what: str):
