@@ -1,12 +1,14 @@
-"""Cost of fusing one detection against the size of the map, in both modes, on one core.
+"""Cost of fusing detections against the size of the map, in both modes, on one core.
 
     python benchmarks/mapping.py [--seed N]
 
-Point landmarks on a grid; the robot stands among them and each step fuses one detection
-of a landmark in view. The cost per detection (association against every landmark of a
-compatible type, then the update) is timed with 10, 100 and 1,000 landmarks in the map,
-for SLAM (one filter: the update touches the whole (3 + 2n)^2 covariance) and known poses
-(a filter per landmark), and stated as a ratio to the 10-landmark cost of the same mode.
+Point landmarks on a grid; the robot stands among them and each scan fuses five detections
+of landmarks in view. The cost per sighting (a scan's joint association against every
+landmark of a compatible type, then the updates, divided by five) is timed with 10, 100,
+200 and 1,000 landmarks in the map, for SLAM (one filter: an update touches the whole
+(3 + 2n)^2 covariance, O(n^2)) and known poses (a filter per landmark), and stated as a
+ratio to the 10-landmark cost of the same mode; for SLAM also a move's cost (only the pose's
+rows change, O(n)) beside an update's.
 """
 
 import os
@@ -27,7 +29,8 @@ from irmap.measurement import point_h
 def build(mode, n, rng):
     side = int(math.ceil(math.sqrt(n)))
     pts = np.array([(0.5 * (i % side), 0.5 * (i // side)) for i in range(n)]) + 0.3
-    m = Mapper(mode, pose=(0.0, 0.0, 0.0), pose_covariance=np.diag([1e-6, 1e-6, 1e-6]), confirm_after=1)
+    m = Mapper(mode, pose=(0.0, 0.0, 0.0), pose_covariance=np.diag([1e-6, 1e-6, 1e-6]), confirm_after=1,
+               prune_after=None)
     r = np.diag([0.003 ** 2, math.radians(0.2) ** 2])
     for p in pts:                       # seed the map: one detection of each, from the start pose
         if mode == "known":
@@ -37,18 +40,28 @@ def build(mode, n, rng):
     return m, pts, r
 
 
-def cost(mode, n, rng, repeat=200):
+PER_SCAN = 5
+
+
+def cost(mode, n, rng, repeat=100):
+    """Median seconds per sighting, and (SLAM) per move."""
     m, pts, r = build(mode, n, rng)
     assert len(m.landmarks) == n, f"{len(m.landmarks)} landmarks made of {n}"
-    times = []
+    times, moves = [], []
     for k in range(repeat):
-        p = pts[rng.integers(n)]
-        z = point_h(m.pose, p) + rng.normal(0, [0.003, math.radians(0.2)])
-        obs = [Observation("corner", z[0], z[1], r)]
+        pick = rng.choice(n, PER_SCAN, replace=False)
+        obs = []
+        for p in pts[pick]:
+            z = point_h(m.pose, p) + rng.normal(0, [0.003, math.radians(0.2)])
+            obs.append(Observation("corner", z[0], z[1], r))
         t0 = time.perf_counter()
         m.update(obs)
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        times.append((time.perf_counter() - t0) / PER_SCAN)
+        if mode == "slam":
+            t0 = time.perf_counter()
+            m.move((0.0, 0.0, 0.0), np.diag([1e-12, 1e-12, 1e-12]))
+            moves.append(time.perf_counter() - t0)
+    return float(np.median(times)), (float(np.median(moves)) if moves else None)
 
 
 def main():
@@ -56,14 +69,15 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
-    print(f"cost per detection (median of 200), seed {args.seed}")
-    print(f"{'mode':<7}{'landmarks':>10}{'ms':>10}{'x (10)':>9}")
+    print(f"cost per sighting (median of 100 scans of {PER_SCAN}), seed {args.seed}")
+    print(f"{'mode':<7}{'landmarks':>10}{'us':>10}{'x (10)':>9}{'move us':>10}{'move / sighting':>17}")
     for mode in ("slam", "known"):
         base = None
-        for n in (10, 100, 1000):
-            c = cost(mode, n, rng)
+        for n in (10, 100, 200, 1000):
+            c, mv = cost(mode, n, rng)
             base = base or c
-            print(f"{mode:<7}{n:>10}{c * 1e3:>10.3f}{c / base:>9.1f}")
+            extra = f"{mv * 1e6:>10.1f}{mv / c:>17.2f}" if mv is not None else ""
+            print(f"{mode:<7}{n:>10}{c * 1e6:>10.1f}{c / base:>9.1f}{extra}")
 
 
 if __name__ == "__main__":

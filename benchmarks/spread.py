@@ -22,7 +22,7 @@ import numpy as np
 from irmap.detector import Spread
 from irmap.measurement import point_h, wall_h
 from irmap.session import build_detector, load_session, run
-from irmap_robot.angles import wrap
+from irmap_robot.geometry import wrap
 from irmap_robot.config import default_config_path
 from irmap_robot.world import TARGET_TYPES
 

@@ -26,6 +26,7 @@ from irmap_robot.rig import OdometryNoise, SimulatedRig, scan_angles_rad
 from irmap_robot.sensor import SensorConfig, sensor_config_from_section
 from irmap_robot.world import TARGET_TYPES, TargetSet, World, targets_from_section, world_from_config
 
+from .cleaning import Cleaning
 from .detector import DetectorSettings, Spread, Variant
 from .protocol import ProtocolConfig, protocol_config_from_section
 from .truth import Truth, features
@@ -113,6 +114,10 @@ class SessionConfig:
     gate_probability: float
     new_probability: float
     rig: dict | None
+    prune_after: int | None = 10
+    gate_chi2: float | None = None
+    new_chi2: float | None = None
+    cleaning: Cleaning = Cleaning()
 
     def simulated_rig(self, seed: int | None = None) -> SimulatedRig:
         """The simulated robot at the start pose, its noise seeded by ``seed`` (the config's
@@ -255,6 +260,20 @@ def session_config(data: dict, where: str, base: Path, files: dict | None = None
     confirm = m.integer("confirm_after", minimum=1)
     gate = m.number("gate_probability", minimum=0.5, maximum=0.999999)
     new = m.number("new_probability", minimum=gate, maximum=0.99999999)
+    prune = None if m.has("prune_after") and m.raw("prune_after") is None else m.integer("prune_after", 10, minimum=1)
+    gate_chi2 = m.number("gate_chi2", minimum=1e-6, maximum=1e6) if m.has("gate_chi2") else None
+    new_chi2 = m.number("new_chi2", minimum=1e-6, maximum=1e6) if m.has("new_chi2") else None
+    if gate_chi2 is not None and new_chi2 is not None and new_chi2 < gate_chi2:
+        raise m.error("new_chi2", f"{new_chi2:g} is narrower than gate_chi2 ({gate_chi2:g})")
+    cl = m.section("cleaning", None)
+    d = Cleaning()
+    cleaning = Cleaning(same_point_m=cl.number("same_point_cm", d.same_point_m * 100, minimum=0.0, maximum=1000.0) / 100,
+                        same_line_m=cl.number("same_line_cm", d.same_line_m * 100, minimum=0.0, maximum=1000.0) / 100,
+                        same_line_deg=cl.number("same_line_deg", d.same_line_deg, minimum=0.0, maximum=90.0),
+                        on_line_m=cl.number("on_line_cm", d.on_line_m * 100, minimum=0.0, maximum=1000.0) / 100,
+                        gap_m=cl.number("gap_cm", d.gap_m * 100, minimum=0.0, maximum=1000.0) / 100,
+                        reach_m=cl.number("reach_cm", d.reach_m * 100, minimum=0.0, maximum=1000.0) / 100)
+    cl.done()
     m.done()
     rig = None
     if root.has("rig"):
@@ -269,7 +288,7 @@ def session_config(data: dict, where: str, base: Path, files: dict | None = None
     root.done()
     cfg = SessionConfig(where, raw, texts, seed, world, truth, sensor, targets, protocol, start, radius, offset,
                         n_sensors, waypoints, step, scan, odometry, ref_seed, window, tuple(variants), tuple(datasets),
-                        sigma_scale, detector, mode, confirm, gate, new, rig)
+                        sigma_scale, detector, mode, confirm, gate, new, rig, prune, gate_chi2, new_chi2, cleaning)
     if world is not None and waypoints.size:
         _check_trajectory(cfg, root)
     return cfg

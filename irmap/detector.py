@@ -36,7 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from irmap_robot.angles import difference, wrap
+from irmap_robot.geometry import difference, wrap
 from irmap_robot.world import TARGET_TYPES
 
 from .classify.base import summarize

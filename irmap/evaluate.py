@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from irmap_robot.angles import difference
+from irmap_robot.geometry import difference
 from .dataset import ScanSet
 from .detection import TARGET_TYPES, UNDECIDED, Detection
 

@@ -20,9 +20,9 @@ import math
 
 import numpy as np
 
-from irmap_robot.angles import wrap
+from irmap_robot.geometry import wrap
 
-__all__ = ["sensor_position", "point_h", "point_jacobians", "point_inverse",
+__all__ = ["sensor_position", "flip_line", "point_h", "point_jacobians", "point_inverse",
            "wall_h", "wall_jacobians", "wall_inverse",
            "cylinder_h", "cylinder_jacobians", "cylinder_inverse"]
 
@@ -34,6 +34,20 @@ def sensor_position(pose, offset_m=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
     c, s = math.cos(th), math.sin(th)
     return (np.array([x + ox * c - oy * s, y + ox * s + oy * c]),
             np.array([-ox * s - oy * c, ox * c - oy * s]))
+
+
+def flip_line(rho, phi, covariance=None):
+    """The same line written the other way: (rho, phi) -> (-rho, phi + pi), phi wrapped; with a
+    (2, 2) covariance of (rho, phi), whose off-diagonal changes sign with rho. The one place
+    where a wall's two forms meet: every other module asks this function.
+
+    >>> flip_line(1.0, 0.5)[:2]
+    (-1.0, -2.641592653589793)
+    """
+    out = (-rho, wrap(phi + math.pi))
+    if covariance is None:
+        return out + (None,)
+    return out + (np.asarray(covariance, dtype=float) * np.array([[1.0, -1.0], [-1.0, 1.0]]),)
 
 
 # -- points (corners, edges) -------------------------------------------------------------------
@@ -91,9 +105,9 @@ def wall_h(pose, line, offset_m=(0.0, 0.0)) -> np.ndarray:
     rho, phi = line
     s, _ = sensor_position(pose, offset_m)
     d = rho - (s[0] * math.cos(phi) + s[1] * math.sin(phi))
-    if d >= 0:
-        return np.array([d, wrap(phi - pose[2])])
-    return np.array([-d, wrap(phi + math.pi - pose[2])])
+    if d < 0:                                 # seen from the side its normal points away from
+        d, phi, _ = flip_line(d, phi)
+    return np.array([d, wrap(phi - pose[2])])
 
 
 def wall_jacobians(pose, line, offset_m=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
@@ -118,7 +132,7 @@ def wall_inverse(pose, z, offset_m=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray, 
     gx = np.array([[c, sn, st[0] * c + st[1] * sn + k], [0.0, 0.0, 1.0]])
     gz = np.array([[1.0, k], [0.0, 1.0]])
     if rho < 0:
-        rho, phi = -rho, wrap(phi + math.pi)
+        rho, phi, _ = flip_line(rho, phi)
         gx[0] *= -1
         gz[0] *= -1
     return np.array([rho, phi]), gx, gz

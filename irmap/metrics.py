@@ -26,14 +26,15 @@ import math
 
 import numpy as np
 
-from irmap_robot.angles import wrap
+from irmap_robot.geometry import wrap
 from irmap_robot.world import TARGET_TYPES, World
 
-from .mapper import LandmarkEstimate
+from .landmarks import LandmarkEstimate, is_wall, model
 from .truth import Truth, TrueWall
 
 __all__ = ["evaluate", "in_reach", "wall_error", "single_errors", "format_metric"]
 
+_WALL = model("plane")
 _MATCH_M = 0.05
 _MATCH_PHI_RAD = math.radians(5.0)
 
@@ -41,12 +42,8 @@ _MATCH_PHI_RAD = math.radians(5.0)
 def wall_error(rho: float, phi: float, wall: TrueWall) -> tuple[float, float]:
     """(|d rho| m, |d phi| rad) between a line and a true wall, taking (rho, phi) and
     (-rho, phi + pi) as the same line."""
-    best = (math.inf, math.inf)
-    for r, p in ((rho, phi), (-rho, phi + math.pi)):
-        dp = abs(wrap(p - wall.phi_rad))
-        if dp < best[1] or (dp == best[1] and abs(r - wall.rho_m) < best[0]):
-            best = (abs(r - wall.rho_m), dp)
-    return best
+    d = _WALL.difference((rho, phi), (wall.rho_m, wall.phi_rad))
+    return float(abs(d[0])), float(abs(d[1]))
 
 
 def _visible(world: World, origin, target, slack_m: float = 0.01) -> bool:
@@ -88,8 +85,8 @@ def in_reach(truth: Truth, world: World, table_poses: np.ndarray, reach_m, min_s
 def _fused_type(lm: LandmarkEstimate) -> str:
     if lm.type_posterior is None or lm.type == "point":
         return lm.type
-    if lm.type == "plane":
-        return "plane"
+    if is_wall(lm.type):
+        return lm.type
     # a point landmark's type among the point types its detections voted for
     p = np.asarray(lm.type_posterior, float).copy()
     p[TARGET_TYPES.index("plane")] = 0.0
@@ -108,7 +105,7 @@ def evaluate(landmarks: list[LandmarkEstimate], truth: Truth, reach: dict, final
     tp, point_err, rho_err, phi_err, right_type, nees = 0, [], [], [], 0, []
     for lm in confirmed:
         key, err = None, None
-        if lm.type == "plane":
+        if is_wall(lm.type):
             best = min(((wall_error(lm.mean[0], lm.mean[1], w), i) for i, w in enumerate(truth.walls)),
                        key=lambda e: e[0][0] + e[0][1], default=None)
             if best and best[0][0] <= _MATCH_M and best[0][1] <= _MATCH_PHI_RAD:
@@ -128,15 +125,14 @@ def evaluate(landmarks: list[LandmarkEstimate], truth: Truth, reach: dict, final
             rho_err.append(err[0])
             phi_err.append(err[1])
             w = truth.walls[key[1]]
-            rho, phi = lm.mean
-            if abs(wrap(phi - w.phi_rad)) > math.pi / 2:
-                rho, phi = -rho, phi + math.pi
-            e = np.array([rho - w.rho_m, wrap(phi - w.phi_rad)])
+            mean, cov = _WALL.aligned(lm.mean, lm.covariance, (w.rho_m, w.phi_rad))
+            e = _WALL.difference(mean, (w.rho_m, w.phi_rad))
         else:
             point_err.append(err)
             e = lm.mean - truth.points[key[1]].position_m
-        if np.linalg.det(lm.covariance) > 0:
-            nees.append(float(e @ np.linalg.solve(lm.covariance, e)))
+            cov = lm.covariance
+        if np.linalg.det(cov) > 0:
+            nees.append(float(e @ np.linalg.solve(cov, e)))
     wanted = [k for k, ok in reach.items() if ok]
     out = {
         "features_in_reach": len(wanted),

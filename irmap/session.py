@@ -17,12 +17,14 @@ from pathlib import Path
 import numpy as np
 
 from irmap_robot.config import ConfigError
-from irmap_robot.rig import compose, quantise_odometry, scan_angles_rad
+from irmap_robot.geometry import between, compose, wrap
+from irmap_robot.rig import quantise_odometry, scan_angles_rad
 from irmap_robot.simulator import ScanReading
 from irmap_robot.world import TARGET_TYPES
 
 from .config import ScanPlan, SessionConfig, apply_overrides, load_session, session_config
 from .detector import Detector, RoomDetection, detect_stream
+from .landmarks import model
 from .mapper import LandmarkEstimate, Mapper, Observation
 from .measurement import point_inverse
 from .surfaces import ReferenceSet, build_detector
@@ -104,7 +106,7 @@ def plan(cfg: SessionConfig) -> list[np.ndarray]:
         if dist < 1e-9:
             continue
         turn = math.atan2(d[1], d[0]) - pose[2]
-        turn = (turn + math.pi) % (2 * math.pi) - math.pi
+        turn = wrap(turn)
         if abs(turn) > 1e-9:
             moves.append(quantise_odometry([0.0, 0.0, turn]))
             pose = compose(pose, moves[-1])
@@ -128,7 +130,8 @@ class Session:
         self.mapper = Mapper(cfg.mode, pose=cfg.start_pose, pose_covariance=np.zeros((3, 3)),
                              offset_m=cfg.table_offset_m, cylinder_radius_m=radius,
                              gate_probability=cfg.gate_probability, new_probability=cfg.new_probability,
-                             confirm_after=cfg.confirm_after)
+                             confirm_after=cfg.confirm_after, gate_chi2=cfg.gate_chi2, new_chi2=cfg.new_chi2,
+                             prune_after=cfg.prune_after, cleaning=cfg.cleaning)
         self.index = 0
         self.angles = cfg.scan.angles_rad()[:cfg.scan.detected]     # a repeated last angle left out
 
@@ -169,7 +172,7 @@ class Session:
         nees = None
         if true_pose is not None and m.mode == "slam":
             e = np.asarray(true_pose, float) - m.pose
-            e[2] = (e[2] + math.pi) % (2 * math.pi) - math.pi
+            e[2] = wrap(e[2])
             cov = m.pose_covariance
             nees = float(e @ np.linalg.solve(cov, e)) if np.linalg.det(cov) > 1e-30 else None
         step = Step(self.index, time_s, odometry, m.pose, m.pose_covariance,
@@ -195,7 +198,7 @@ def _position(pose, d: RoomDetection, offset_m) -> np.ndarray:
     if not math.isfinite(d.range_m):
         return np.array([math.nan, math.nan])
     r = d.range_m + (d.radius_m if d.type == "cylinder" else 0.0)
-    return point_inverse(pose, (r, d.azimuth_rad), offset_m)[0]
+    return point_inverse(pose, (r, d.azimuth_rad), offset_m)[0]     # a wall's foot too: along its normal
 
 
 # -- running and replaying -----------------------------------------------------------------------
@@ -258,8 +261,6 @@ def single_detections(cfg: SessionConfig, steps: list[Step], placed_with: str = 
     position (2,)), placed with the pose the mapper had when it came (``"prior"``: the
     estimate before its step's update, the same pose knowledge as the fused map's) or with
     the ``"true"`` pose (the detector's error alone)."""
-    from .measurement import wall_inverse
-
     if placed_with not in ("prior", "true"):
         raise ValueError(f"placed_with must be 'prior' or 'true', not {placed_with!r}")
     out = []
@@ -271,11 +272,7 @@ def single_detections(cfg: SessionConfig, steps: list[Step], placed_with: str = 
             if d.type not in TARGET_TYPES or not math.isfinite(d.range_m):
                 continue
             z = (d.range_m, d.azimuth_rad)
-            if d.type == "plane":
-                out.append(("plane", wall_inverse(pose, z, cfg.table_offset_m)[0]))
-            else:
-                extra = d.radius_m if d.type == "cylinder" else 0.0
-                out.append((d.type, point_inverse(pose, (z[0] + extra, z[1]), cfg.table_offset_m)[0]))
+            out.append((d.type, model(d.type).inverse(pose, z, cfg.table_offset_m, d.radius_m)[0]))
     return out
 
 
@@ -471,7 +468,7 @@ def _replayed(cfg: SessionConfig, session: Session, detected, with_map: bool):
         gap = index != (0 if last is None else last + 1)
         if gap and here is not None:
             # scans were lost before this one: bridge them with the dead-reckoned poses
-            odo = _between(cfg.start_pose if last_pose is None else last_pose, here)
+            odo = between(cfg.start_pose if last_pose is None else last_pose, here)
             moved = True
         last, last_pose = index, here
         yield session.step(odo, reading, true_pose, time_s, moved, found, with_map)
@@ -505,10 +502,3 @@ def _scan_items(reader, cfg: SessionConfig, log_path):
         angles = scan_angles_rad(scan.start_mdeg, scan.step_mdeg, scan.count)
         yield (scan.index, ScanReading(angles, scan.mean_v, scan.std_v), scan.odometry, scan.true_pose, scan.time_s,
                scan.odometry_pose)
-
-
-def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The move u, in a's frame, with a (+) u = b."""
-    d = b[:2] - a[:2]
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], (b[2] - a[2] + math.pi) % (2 * math.pi) - math.pi])

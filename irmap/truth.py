@@ -8,6 +8,8 @@ is a convex edge); cylinders are circles.
 >>> from shapely.geometry import Polygon
 >>> from irmap_robot.material import Material
 >>> from irmap_robot.world import World
+
+from .measurement import flip_line
 >>> paint = Material("paint", 1.0, 0.0, 1.0)
 >>> t = features(World.from_shapes([(Polygon([(0, 0), (4, 0), (4, 3), (0, 3)]), paint)]), (1.0, 1.0))
 >>> len(t.walls), len(t.points), sorted({p.type for p in t.points})
@@ -22,8 +24,10 @@ from dataclasses import dataclass
 import numpy as np
 from shapely.geometry import Point
 
-from irmap_robot.angles import wrap
+from irmap_robot.geometry import wrap
 from irmap_robot.world import World
+
+from .measurement import flip_line
 
 __all__ = ["TrueWall", "TruePoint", "Truth", "features", "line_of"]
 
@@ -70,7 +74,7 @@ def line_of(a, b) -> tuple[float, float]:
     phi = math.atan2(d[0], -d[1])            # a normal of the segment
     rho = a[0] * math.cos(phi) + a[1] * math.sin(phi)
     if rho < 0:
-        rho, phi = -rho, phi + math.pi
+        rho, phi, _ = flip_line(rho, phi)
     return float(rho), float(wrap(phi))
 
 

@@ -20,7 +20,7 @@ from shapely.geometry import LineString, Point
 
 from irmap.detector import Detector, RoomDetection, Spread, Variant, near_limit
 from irmap.session import build_detector, load_session
-from irmap_robot.angles import difference
+from irmap_robot.geometry import difference
 from irmap_robot.config import default_config_path
 from irmap_robot.simulator import Simulator
 from irmap_robot.world import TARGET_TYPES, World, target_world

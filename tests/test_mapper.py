@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 from irmap import measurement as mm
-from irmap_robot.angles import wrap
+from irmap_robot.geometry import wrap
+from irmap.cleaning import Cleaning, clean
+from irmap.association import gate_value
+from irmap.filters import LandmarkFilters
+from irmap.landmarks import LandmarkEstimate, compatible, model
 from irmap.mapper import Mapper, Observation, compose, compose_jacobians
+from irmap.motion import MotionNoise
 
 OFFSET = (0.05, 0.0)
 R = np.diag([0.003 ** 2, math.radians(0.5) ** 2])
@@ -161,127 +166,152 @@ def test_an_edge_inside_a_walls_observed_extent_is_not_confirmed():
     assert [lm.type for lm in m.estimates()] == ["plane", "edge"]
 
 
+COV = np.diag([1e-4, 1e-4])
+
+
+def _est(i, kind, mean, sightings, cov=COV, feet=None):
+    feet = None if feet is None else np.asarray(feet, dtype=float)
+    extent = None if feet is None else (float(feet.min()), float(feet.max()))
+    return LandmarkEstimate(i, kind, np.asarray(mean, dtype=float), np.asarray(cov, dtype=float), sightings, True,
+                            extent, feet_m=feet)
+
+
+NEW_GATE = gate_value(0.9999)
+
+
 def test_two_points_the_new_gate_cannot_tell_apart_are_one_landmark_on_the_map():
-    """Two corner landmarks 5 mm apart (made apart by hand) with 1 cm sigmas: the map shows
-    the one seen more often; 20 cm apart, both."""
-    m = Mapper("known", confirm_after=1)
-    r = np.diag([0.01 ** 2, math.radians(1.0) ** 2])
-    for p in ((1.0, 0.0), (1.0, 0.0), (1.0, 0.0)):
-        m.update([Observation("corner", *mm.point_h((0.0, 0.0, 0.0), p), r)])
-    m._add("corner", 0.0, mm.point_h((0.0, 0.0, 0.0), (1.005, 0.0)), r)
-    m._add("corner", 0.0, mm.point_h((0.0, 0.0, 0.0), (1.0, 0.2)), r)
-    shown = [tuple(np.round(lm.mean, 3)) for lm in m.estimates()]
-    assert shown == [(1.0, 0.0), (1.0, 0.2)]
-    assert len(m.estimates(confirmed_only=False)) == 3
-
-
-def wall_seen_from_0_to_1_m():
-    """A known-poses mapper (confirming at one sighting) that has seen the wall y = 1 from
-    (x, 0.5) for x = 0, 0.25 .. 1 m; and the detections' covariance."""
-    m = Mapper("known", confirm_after=1)
-    r = np.diag([0.002 ** 2, math.radians(0.2) ** 2])
-    for x in np.linspace(0.0, 1.0, 5):
-        m.set_pose((x, 0.5, 0.0))
-        m.update([Observation("plane", *mm.wall_h((x, 0.5, 0.0), (1.0, math.pi / 2)), r)])
-    return m, r
+    """Two corner landmarks 5 mm apart with 1 cm sigmas: the map shows the one seen more
+    often; 20 cm apart, both. The input is left as it was."""
+    lms = [_est(0, "corner", (1.0, 0.0), 3), _est(1, "corner", (1.005, 0.0), 1), _est(2, "corner", (1.0, 0.2), 1)]
+    out = clean(lms, NEW_GATE)
+    assert [lm.confirmed for lm in out] == [True, False, True]
+    assert all(lm.confirmed for lm in lms)
+    # the distance is a setting: closer than same_point_m only
+    assert [lm.confirmed for lm in clean(lms, NEW_GATE, Cleaning(same_point_m=0.004))] == [True, True, True]
 
 
 def test_two_walls_the_new_gate_cannot_tell_apart_are_one_line_on_the_map():
-    """The wall y = 1 seen from x = 0..1 m, then a second landmark of it (made apart by hand,
-    0.2 deg and 1 mm off, as a heading's drift makes one) seen from x = 1.5..2 m: the map shows
-    the first, with both extents. A wall 5 cm off, or 1 deg off, stays a wall of its own."""
-    m, r = wall_seen_from_0_to_1_m()
-    m.set_pose((1.5, 0.5, 0.0))
-    m._add("plane", 0.0, mm.wall_h((1.5, 0.5, 0.0), (1.001, math.pi / 2 + math.radians(0.2))), r)
-    m._add("plane", 0.0, mm.wall_h((1.5, 0.5, 0.0), (1.05, math.pi / 2)), r)
-    m._add("plane", 0.0, mm.wall_h((1.5, 0.5, 0.0), (1.0, math.pi / 2 + math.radians(1.0))), r)
-    m.set_pose((2.0, 0.5, 0.0))
-    m.update([Observation("plane", *mm.wall_h((2.0, 0.5, 0.0), (1.001, math.pi / 2 + math.radians(0.2))), r)])
-    walls = m.estimates()
-    assert len(m.estimates(confirmed_only=False)) == 4
-    assert [(round(w.mean[0], 3), round(math.degrees(w.mean[1]), 1)) for w in walls] == [(1.0, 90.0), (1.05, 90.0),
-                                                                                         (1.0, 91.0)]
-    assert walls[0].sightings == 5
-    lo, hi = walls[0].extent_m                          # along the line: -x sin(phi) + y cos(phi) = -x
-    assert lo == pytest.approx(-2.0, abs=0.01) and hi == pytest.approx(0.0, abs=1e-9)
+    """The wall y = 1 seen 5 times from x = 0..1 m, and a second landmark of it 0.2 deg and 1 mm
+    off (as a heading's drift makes one) seen from x = 1.5..2 m: the map shows the first, with
+    both extents. A wall 5 cm off, or 1 deg off, stays a wall of its own."""
+    cov = np.diag([0.002 ** 2, math.radians(0.1) ** 2])
+    a = _est(0, "plane", (1.0, math.pi / 2), 5, cov, -np.linspace(0.0, 1.0, 5))
+    b = _est(1, "plane", (1.001, math.pi / 2 + math.radians(0.2)), 2, cov, [-1.5, -2.0])
+    c = _est(2, "plane", (1.05, math.pi / 2), 1, cov, [-1.5])
+    d = _est(3, "plane", (1.0, math.pi / 2 + math.radians(1.0)), 1, cov, [-1.5])
+    out = clean([a, b, c, d], NEW_GATE)
+    assert [lm.confirmed for lm in out] == [True, False, True, True]
+    lo, hi = out[0].extent_m                          # along the line: -x sin(phi) + y cos(phi) = -x
+    assert lo == pytest.approx(-2.0) and hi == pytest.approx(0.0, abs=1e-12)
 
 
 def test_a_wall_written_the_other_way_is_compared_in_the_same_form_covariance_and_all():
     """(-rho, phi + pi) is the same line as (rho, phi): its rho-phi covariance changes sign with
     rho, and so do the positions along it. b's difference from a lies along b's correlation
-    once b is turned, so the two are one line; left unturned, 2,000 apart."""
-    from irmap.mapper import LandmarkEstimate
-    m = Mapper("known")
-    a = LandmarkEstimate(0, "plane", np.array([1.0, math.pi / 2]), np.diag([1e-8, 1e-8]), 9, True, (-1.0, 0.0))
+    once b is turned, so the two are one line; c, whose difference runs across it, is not."""
+    a = _est(0, "plane", (1.0, math.pi / 2), 9, np.diag([1e-8, 1e-8]), [-1.0, 0.0])
     turned = np.array([[1e-4, -0.999e-4], [-0.999e-4, 1e-4]])     # b as stored: (-rho, phi + pi)
-    b = LandmarkEstimate(1, "plane", np.array([-1.01, -math.pi / 2 + 0.01]), turned, 4, True, (0.5, 1.5))
-    feet = m._one_line_once([a, b], {0: np.array([-1.0, 0.0]), 1: np.array([0.5, 1.5])})
-    assert (a.confirmed, b.confirmed) == (True, False)
-    assert a.extent_m == (-1.5, 0.0)
-    np.testing.assert_array_equal(feet[0], [-1.0, 0.0, -0.5, -1.5])
-    c = LandmarkEstimate(2, "plane", np.array([-1.01, -math.pi / 2 - 0.01]), turned, 4, True, (0.5, 1.5))
-    m._one_line_once([a, c], {0: np.array([0.0]), 2: np.array([1.0])})
-    assert c.confirmed                                  # its difference runs across its correlation
+    b = _est(1, "plane", (-1.01, -math.pi / 2 + 0.01), 4, turned, [0.5, 1.5])
+    out = clean([a, b], NEW_GATE)
+    assert [lm.confirmed for lm in out] == [True, False]
+    assert out[0].extent_m == (-1.5, 0.0)
+    np.testing.assert_array_equal(out[0].feet_m, [-1.0, 0.0, -0.5, -1.5])
+    c = _est(2, "plane", (-1.01, -math.pi / 2 - 0.01), 4, turned, [1.0])
+    assert clean([a, c], NEW_GATE)[1].confirmed
 
 
 def test_an_edge_between_two_landmarks_of_one_wall_is_inside_the_merged_wall():
     """The wall y = 1 seen from x = 0..1 m and, as a second landmark 0.2 deg off, from
     x = 1.5..2 m; an 'edge' at x = 1.25 m, between them, is a change of surface on the one wall
-    the map shows, so it stays unconfirmed."""
-    m, r = wall_seen_from_0_to_1_m()
-    m.set_pose((1.5, 0.5, 0.0))
-    m._add("plane", 0.0, mm.wall_h((1.5, 0.5, 0.0), (1.001, math.pi / 2 + math.radians(0.2))), r)
-    for x in (1.75, 2.0):
-        m.set_pose((x, 0.5, 0.0))
-        m.update([Observation("plane", *mm.wall_h((x, 0.5, 0.0), (1.001, math.pi / 2 + math.radians(0.2))), r)])
-    m.set_pose((1.25, 0.5, 0.0))
-    m._add("edge", 0.0, mm.point_h((1.25, 0.5, 0.0), (1.25, 1.0)), r)
-    assert [lm.type for lm in m.estimates()] == ["plane"]
-    assert [lm.type for lm in m.estimates(confirmed_only=False)] == ["plane", "plane", "edge"]
+    the map shows, so it is not on the map."""
+    cov = np.diag([0.002 ** 2, math.radians(0.2) ** 2])
+    a = _est(0, "plane", (1.0, math.pi / 2), 5, cov, -np.linspace(0.0, 1.0, 5))
+    b = _est(1, "plane", (1.001, math.pi / 2 + math.radians(0.2)), 3, cov, [-1.5, -1.75, -2.0])
+    e = _est(2, "edge", (1.25, 1.0), 3)
+    assert [lm.type for lm in clean([a, b, e], NEW_GATE) if lm.confirmed] == ["plane"]
+    assert [lm.type for lm in clean([a, e], NEW_GATE) if lm.confirmed] == ["plane", "edge"]   # a alone ends at 1 m
+
+
+def _slam_session(limit, n_points=25, confirm_after=1, move=True):
+    rng = np.random.default_rng(4)
+    pts = rng.uniform(-1.0, 1.0, (n_points, 2))
+    m = Mapper("slam", pose=(0.0, 0.0, 0.0), pose_covariance=np.diag([1e-4, 1e-4, 1e-4]),
+               confirm_after=confirm_after, dense_update_max_states=limit)
+    r = np.diag([0.003 ** 2, math.radians(0.3) ** 2])
+    local = np.random.default_rng(9)
+    for k in range(6):
+        if k and move:
+            m.move((0.05, 0.0, 0.02), np.diag([1e-5, 1e-5, 1e-5]))
+        m.update([Observation("corner", *(mm.point_h(m.pose, p) + local.normal(0, [0.003, 0.005])), r) for p in pts])
+    return m
 
 
 def test_the_factored_update_of_large_maps_equals_filterpys():
     """The same SLAM session through filterpy's dense update and through the O(n^2) factored
     one gives the same state and covariance (to rounding)."""
-    rng = np.random.default_rng(4)
-    pts = rng.uniform(-1.0, 1.0, (25, 2))
-    maps = []
-    for limit in (10 ** 9, 0):
-        m = Mapper("slam", pose=(0.0, 0.0, 0.0), pose_covariance=np.diag([1e-4, 1e-4, 1e-4]))
-        m.dense_update_max_states = limit
-        r = np.diag([0.003 ** 2, math.radians(0.3) ** 2])
-        local = np.random.default_rng(9)
-        for k in range(6):
-            if k:
-                m.move((0.05, 0.0, 0.02), np.diag([1e-5, 1e-5, 1e-5]))
-            obs = [Observation("corner", *(mm.point_h(m.pose, p) + local.normal(0, [0.003, 0.005])), r) for p in pts]
-            m.update(obs)
-        maps.append((m.ekf.x.copy(), m.ekf.P.copy()))
-    (xa, pa), (xb, pb) = maps
-    assert xa.shape == xb.shape == (3 + 2 * 25, 1)
+    (xa, pa), (xb, pb) = (_slam_session(limit).joint_state() for limit in (10 ** 9, 0))
+    assert xa.shape == xb.shape == (3 + 2 * 25,)
     np.testing.assert_allclose(xb, xa, rtol=0, atol=1e-12)
     np.testing.assert_allclose(pb, pa, rtol=0, atol=1e-15)
+
+
+def test_tentative_landmarks_join_the_joint_state_as_if_they_had_been_in_it_all_along():
+    """Confirming at the third sighting, through pose clones, ends with the state of a mapper
+    that put every landmark in the joint state at once, up to where each linearises (less than
+    a fifth of a sigma here; over 400 seeds of a small case both have the same pose NEES and error), and no clone is left in the state. Without motion, the two
+    are equal to rounding."""
+    (xa, pa), (xb, pb) = _slam_session(10 ** 9, 8, 1).joint_state(), _slam_session(10 ** 9, 8, 3).joint_state()
+    assert xa.shape == xb.shape == (3 + 2 * 8,)
+    sd = np.sqrt(np.diag(pa))
+    assert np.max(np.abs(wrap(xb - xa)) / sd) < 0.25
+    np.testing.assert_allclose(np.sqrt(np.diag(pb)), sd, rtol=0.02)
+    (xa, pa), (xb, pb) = (_slam_session(10 ** 9, 1, k, move=False).joint_state() for k in (1, 3))
+    np.testing.assert_allclose(xb, xa, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(pb, pa, rtol=0, atol=1e-16)
+
+
+def test_the_loose_landmark_filters_update_as_filterpys_ekf():
+    """Several independent 2 x 2 landmark filters corrected at once equal filterpy's
+    ExtendedKalmanFilter.update, one by one."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    rng = np.random.default_rng(3)
+    lf = LandmarkFilters(capacity=2)                       # grows past its capacity
+    means, covs = rng.uniform(-1, 1, (5, 2)), []
+    for mean in means:
+        a = rng.normal(size=(2, 2))
+        covs.append(a @ a.T * 1e-3 + np.eye(2) * 1e-4)
+        lf.add(mean, covs[-1])
+    hl, nu = rng.normal(size=(5, 2, 2)), rng.normal(size=(5, 2)) * 0.01
+    r = np.array([np.diag(rng.uniform(1e-5, 1e-4, 2)) for _ in range(5)])
+    slots = np.array([4, 0, 2])
+    lf.update(slots, nu[slots], hl[slots], r[slots], np.array([-1, -1, -1]))
+    for k in range(5):
+        f = ExtendedKalmanFilter(2, 2)
+        f.x, f.P = means[k].reshape(2, 1).copy(), covs[k].copy()
+        if k in slots:
+            f.update(nu[k].reshape(2, 1) + hl[k] @ means[k].reshape(2, 1), lambda x, k=k: hl[k], lambda x, k=k: hl[k] @ x,
+                     R=r[k])
+        np.testing.assert_allclose(lf.mean[k], f.x[:, 0], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(lf.cov[k], f.P, rtol=0, atol=1e-16)
 
 
 def _distance_one_by_one(m, lm, z, r):
     """The squared Mahalanobis distance of z to one landmark from the scalar models."""
     pose = m.pose
-    mean, _ = m._mean_cov(lm)
-    if lm.type == "plane":
-        h, (hx, hl) = mm.wall_h(pose, mean, m.offset_m), mm.wall_jacobians(pose, mean, m.offset_m)
-    elif lm.type == "cylinder":
-        h = mm.cylinder_h(pose, mean, lm.radius_m, m.offset_m)
-        hx, hl = mm.cylinder_jacobians(pose, mean, lm.radius_m, m.offset_m)
-    else:
-        h, (hx, hl) = mm.point_h(pose, mean, m.offset_m), mm.point_jacobians(pose, mean, m.offset_m)
+    mod = model(lm.type)
+    h = mod.predict(pose, lm.mean, m.offset_m, lm.radius_m)
+    hx, hl = mod.jacobians(pose, lm.mean, m.offset_m, lm.radius_m)
     nu = z - h
     nu[1] = wrap(nu[1])
     if m.mode == "slam":
-        idx = np.r_[0:3, lm.slot:lm.slot + 2]
+        x, P = m.joint_state()
+        slot = next(i for i in range(3, len(x) - 1) if np.array_equal(x[i:i + 2], lm.mean))
+        idx = np.r_[0:3, slot:slot + 2]
         hh = np.hstack([hx, hl])
-        s = hh @ m.ekf.P[np.ix_(idx, idx)] @ hh.T + r
+        s = hh @ P[np.ix_(idx, idx)] @ hh.T + r
     else:
-        s = hl @ lm.ekf.P @ hl.T + hx @ m.pose_covariance @ hx.T + r
+        s = hl @ lm.covariance @ hl.T + hx @ m.pose_covariance @ hx.T + r
     return float(nu @ np.linalg.solve(s, nu))
 
 
@@ -291,27 +321,160 @@ def test_the_batched_association_distances_equal_the_one_by_one_ones(mode):
     table, scored at once give the Mahalanobis distances of the scalar models, landmark by
     landmark, with residuals that wrap at +-pi."""
     rng = np.random.default_rng(2)
-    m = Mapper(mode, pose=(0.3, -0.2, 0.4), pose_covariance=np.diag([1e-4, 2e-4, 3e-4]), offset_m=(0.05, 0.01))
+    m = Mapper(mode, pose=(0.3, -0.2, 0.4), pose_covariance=np.diag([1e-4, 2e-4, 3e-4]), offset_m=(0.05, 0.01),
+               confirm_after=1)
     r = np.diag([0.004 ** 2, math.radians(0.4) ** 2])
+    obs = []
     for k, p in enumerate(rng.uniform(-1.5, 1.5, (12, 2))):
         kind = ("corner", "edge", "cylinder")[k % 3]
         z = mm.point_h(m.pose, p, m.offset_m)
-        m._add(kind, 0.02 + 0.01 * k if kind == "cylinder" else 0.0, np.array([z[0], z[1]]), r)
+        obs.append(Observation(kind, z[0], z[1], r, radius_m=0.02 + 0.01 * k if kind == "cylinder" else None))
     for z in rng.uniform((0.2, -math.pi), (2.0, math.pi), (6, 2)):
-        m._add("plane", 0.0, z, r)
-    m._add("plane", 0.0, np.array([0.02, -0.4]), r)              # the normal along +x, 2 cm ahead
+        obs.append(Observation("plane", z[0], z[1], r))
+    obs.append(Observation("plane", 0.02, -0.4, r))              # the normal along +x, 2 cm ahead
+    for o in obs:                                                # one by one: each its own landmark
+        m.update([o])
+    assert len(m.landmarks) == len(obs)
     if mode == "slam":
         m.move((0.1, 0.02, 0.1), np.diag([1e-4, 1e-4, 1e-4]))
     else:
         m.set_pose((0.35, -0.2, 0.45), np.diag([1e-4, 1e-4, 2e-4]))
-    points = [lm for lm in m.landmarks if lm.type != "plane"]
-    walls = [lm for lm in m.landmarks if lm.type == "plane"]
+    lms = m.landmark_estimates()
+    walls = [lm for lm in lms if lm.type == "plane"]
     # the move takes the table past the last wall: it is seen from its other side
     s, _ = mm.sensor_position(m.pose, m.offset_m)
-    ahead = [m._mean_cov(lm)[0] for lm in walls]
-    ahead = [rho - s @ [math.cos(phi), math.sin(phi)] for rho, phi in ahead]
+    ahead = [rho - s @ [math.cos(phi), math.sin(phi)] for rho, phi in (w.mean for w in walls)]
     assert len(walls) == 7 and min(ahead) < 0 < max(ahead)
     for z in (np.array([0.9, 2.9]), np.array([0.7, -3.1])):       # azimuths near +-pi
-        for group, batched in ((points, m._point_distances), (walls, m._wall_distances)):
-            want = np.array([_distance_one_by_one(m, lm, z, r) for lm in group])
-            np.testing.assert_allclose(batched(group, z, r), want, rtol=1e-10)
+        for kind in ("corner", "edge", "cylinder", "plane"):
+            o = Observation(kind, z[0], z[1], r)
+            got = m._distances(z[None, :], r[None, :, :], [o], m._predicted(m.landmarks, 0))[0]
+            for lm, d2 in zip(lms, got):
+                if lm.type in compatible(kind):
+                    assert d2 == pytest.approx(_distance_one_by_one(m, lm, z, r), rel=1e-10)
+                else:
+                    assert d2 == math.inf
+
+
+def test_two_detections_of_one_scan_never_share_a_landmark():
+    """Two corners 4 cm apart, mapped as one landmark from far (their sightings gate to it),
+    then seen together in one scan from near: joint assignment gives the nearer detection
+    the landmark and leaves the other unused, where detection-by-detection gating fed both
+    into it."""
+    m = Mapper("known", confirm_after=1)
+    far = np.diag([0.03 ** 2, math.radians(2.0) ** 2])
+    m.update([Observation("corner", *mm.point_h((0.0, 0.0, 0.0), (2.0, 0.02)), far)])
+    m.update([Observation("corner", *mm.point_h((0.0, 0.0, 0.0), (2.0, 0.0)), far)])
+    assert len(m.landmarks) == 1
+    near = np.diag([0.01 ** 2, math.radians(1.0) ** 2])
+    pose = (1.2, 0.0, 0.0)
+    m.set_pose(pose)
+    ids = m.update([Observation("corner", *mm.point_h(pose, (2.0, -0.02)), near),
+                    Observation("corner", *mm.point_h(pose, (2.0, 0.02)), near)])
+    assert ids.count(m.landmarks[0].id) == 1 and ids.count(None) == 1
+    d2 = m._distances(np.array([mm.point_h(pose, (2.0, -0.02)), mm.point_h(pose, (2.0, 0.02))]),
+                      np.array([near, near]), [Observation("corner", 0, 0, near)] * 2, m._predicted(m.landmarks, 0))
+    assert (d2[:, 0] <= m.gate).all()                  # both did gate to it
+
+
+def test_tentative_landmarks_are_pruned_and_never_touch_the_slam_state():
+    """Outliers seen once are tentative: they never enter the joint state, nor move the
+    pose, and are dropped ``prune_after`` scans later; the true landmarks stay. With
+    outliers that gate with nothing, the joint state is the one of the session without them."""
+    rng = np.random.default_rng(5)
+    truth = np.array([(1.0, 0.5), (1.5, -0.5), (0.5, 1.2)])
+    r = np.diag([0.005 ** 2, math.radians(0.5) ** 2])
+    m = Mapper("slam", pose_covariance=np.zeros((3, 3)), prune_after=4)
+    sizes = []
+    for k in range(20):
+        if k:
+            m.move((0.02, 0.0, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+        obs = [Observation("point", *mm.point_h(m.pose, p), r) for p in truth]
+        obs.append(Observation("point", float(rng.uniform(0.5, 3.0)), float(rng.uniform(-3, 3)), r))   # an outlier
+        pose_before = m.pose
+        m.update(obs)
+        sizes.append((m.state_size, len(m.landmarks)))
+    assert m.pruned >= 15
+    assert len(m.estimates()) == 3 and len(m.landmarks) <= 3 + 4
+    # the pose, 3 landmarks, and a pose clone for each scan whose outlier is still tentative
+    assert max(s for s, _ in sizes[3:]) <= 3 + 2 * 3 + 3 * 4
+    assert m.max_state_landmarks == 3
+    clean_run = Mapper("slam", pose_covariance=np.zeros((3, 3)), prune_after=4)
+    rng = np.random.default_rng(5)
+    for k in range(20):
+        if k:
+            clean_run.move((0.02, 0.0, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+        clean_run.update([Observation("point", *mm.point_h(clean_run.pose, p), r) for p in truth])
+        rng.uniform(0.5, 3.0), rng.uniform(-3, 3)
+    x, P = m.joint_state()
+    x0, p0 = clean_run.joint_state()
+    np.testing.assert_array_equal(x[:9], x0)
+    np.testing.assert_array_equal(P[:9, :9], p0)
+
+
+def test_two_robots_map_into_one_map():
+    """Two robots with known start poses, each seeing half the landmarks and the middle one:
+    one map with every landmark once, the middle landmark fed by both."""
+    r = np.diag([0.005 ** 2, math.radians(0.5) ** 2])
+    left, mid, right = (-1.0, 1.0), (0.0, 1.2), (1.0, 1.0)
+    m = Mapper("slam", pose=(-0.5, 0.0, 0.0), pose_covariance=np.zeros((3, 3)))
+    b = m.add_robot((0.5, 0.0, math.pi / 2))
+    assert (m.robots, b) == (2, 1)
+    rng = np.random.default_rng(1)
+    mid_ids = set()
+    for k in range(5):
+        if k:
+            m.move((0.01, 0.0, 0.0), np.diag([1e-6, 1e-6, 1e-6]), robot=0)
+            m.move((0.0, 0.0, 0.01), np.diag([1e-6, 1e-6, 1e-6]), robot=b)
+        for robot, pts in ((0, (left, mid)), (b, (mid, right))):
+            pose = m.pose_of(robot)
+            ids = m.update([Observation("point", *(mm.point_h(pose, p) + rng.normal(0, [0.005, 0.008])), r)
+                            for p in pts], robot=robot)
+            mid_ids.add(ids[pts.index(mid)])
+    est = m.estimates()
+    assert len(est) == 3 and len({i for i in mid_ids if i is not None}) == 1
+    for p in (left, mid, right):
+        assert min(np.hypot(*(e.mean - p)) for e in est) < 0.01
+    assert abs(wrap(m.pose_of(b)[2] - (math.pi / 2 + 0.04))) < math.radians(0.5)
+    with pytest.raises(ValueError, match="no robot 2"):
+        m.update([], robot=2)
+
+
+def test_a_drive_at_v_omega_dt_moves_along_the_arc():
+    """drive(v, omega, dt) moves the pose along the arc of radius v / omega and grows its
+    covariance as the motion model says; the same path driven in 10 parts gets the same
+    covariance (the model's variances are linear in distance and time)."""
+    noise = MotionNoise(forward_m2_per_m=1e-4, lateral_m2_per_m=1e-5, heading_rad2_per_rad=1e-4,
+                        forward_m2_per_s=1e-6)
+    one = Mapper("slam", motion_noise=noise)
+    one.drive(0.2, math.pi / 4, 2.0)                      # a quarter turn on a circle of radius 0.2 / (pi/4)
+    rad = 0.2 / (math.pi / 4)
+    np.testing.assert_allclose(one.pose, [rad, rad, math.pi / 2], atol=1e-12)
+    ten = Mapper("slam", motion_noise=MotionNoise(forward_m2_per_m=1e-4, forward_m2_per_s=1e-6))
+    straight = Mapper("slam", motion_noise=MotionNoise(forward_m2_per_m=1e-4, forward_m2_per_s=1e-6))
+    for _ in range(10):
+        ten.drive(0.1, 0.0, 0.5)
+    straight.drive(0.1, 0.0, 5.0)
+    np.testing.assert_allclose(ten.pose, straight.pose, atol=1e-12)
+    np.testing.assert_allclose(ten.pose_covariance, straight.pose_covariance, rtol=1e-12, atol=1e-16)
+    assert straight.pose_covariance[0, 0] == pytest.approx(1e-4 * 0.5 + 1e-6 * 5.0)
+    with pytest.raises(ValueError, match="motion_noise"):
+        Mapper("slam").move((0.1, 0.0, 0.0))
+
+
+def test_a_duplicate_that_the_old_mapper_made_is_not_made():
+    """Three corners 20 cm apart seen with 5 cm range noise: one by one, a detection of the
+    middle corner could take a neighbour's landmark and leave its own to start a duplicate;
+    assigned per scan, every corner is one landmark."""
+    rng = np.random.default_rng(11)
+    truth = np.array([(2.0, -0.2), (2.0, 0.0), (2.0, 0.2)])
+    r = np.diag([0.05 ** 2, math.radians(1.0) ** 2])
+    m = Mapper("known")
+    for k in range(40):
+        pose = (0.02 * k, 0.0, 0.0)
+        m.set_pose(pose)
+        m.update([Observation("point", *(mm.point_h(pose, p) + rng.normal(0, [0.05, math.radians(1.0)])), r)
+                  for p in truth])
+    est = m.estimates()
+    assert len(est) == 3
+    assert sorted(np.round([e.mean[1] for e in est], 1)) == [-0.2, 0.0, 0.2]

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from irmap_robot.angles import difference, wrap
+from irmap_robot.geometry import difference, wrap
 from irmap.measurement import (cylinder_h, cylinder_inverse, cylinder_jacobians, point_h, point_inverse,
                                point_jacobians, wall_h, wall_inverse, wall_jacobians)
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from irmap_robot.config import ConfigError, Section, default_config_path, load_yaml
-from irmap_robot.rig import OdometryNoise, SimulatedRig, compose, quantise_odometry
+from irmap_robot.geometry import compose
+from irmap_robot.rig import OdometryNoise, SimulatedRig, quantise_odometry
 from irmap_robot.sensor import load_sensor_config
 from irmap_robot.world import load_world
 

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from irmap_robot.rig import OdometryNoise, SimulatedRig, compose, scan_angles_rad
+from irmap_robot.geometry import compose
+from irmap_robot.rig import OdometryNoise, SimulatedRig, scan_angles_rad
 from irmap_robot.sensor import load_sensor_config
 from irmap_robot.world import load_world
 from irmap.configs import __file__ as _configs

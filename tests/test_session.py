@@ -23,7 +23,7 @@ from irmap.metrics import wall_error
 from irmap.session import build_detector, load_session, plan, replay, run, session_metrics, single_detections
 from irmap.sessionlog import Skipped
 from irmap_robot.config import ConfigError, default_config_path
-from irmap_robot.rig import compose
+from irmap_robot.geometry import compose
 from irmap_robot.world import TARGET_TYPES
 
 ROOM = default_config_path("room.yaml")

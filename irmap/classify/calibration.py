@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irmap_robot.angles import wrap
+from irmap_robot.geometry import wrap
 from ..detection import TARGET_TYPES, UNDECIDED, Detection
 from ..references import ReferenceLibrary
 from .base import Estimate

@@ -24,12 +24,12 @@ from typing import Protocol
 
 import numpy as np
 
-from .angles import wrap
+from .geometry import compose, wrap
 from .sensor import SensorConfig
 from .simulator import ScanReading, Simulator
 from .world import World
 
-__all__ = ["Rig", "RigInfo", "OdometryNoise", "SimulatedRig", "compose", "scan_angles_rad",
+__all__ = ["Rig", "RigInfo", "OdometryNoise", "SimulatedRig", "scan_angles_rad",
            "quantise_odometry", "quantise_reading"]
 
 
@@ -59,13 +59,6 @@ class Rig(Protocol):
 
     def close(self) -> None:
         """Release the rig."""
-
-
-def compose(pose, u) -> np.ndarray:
-    """``pose (+) u``: the pose after the move ``u`` given in the robot's frame."""
-    x, y, th = (float(v) for v in pose)
-    c, s = math.cos(th), math.sin(th)
-    return np.array([x + u[0] * c - u[1] * s, y + u[0] * s + u[1] * c, wrap(th + u[2])])
 
 
 def scan_angles_rad(start_mdeg: int, step_mdeg: int, count: int) -> np.ndarray:

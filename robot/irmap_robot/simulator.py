@@ -15,7 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .angles import wrap
+from .geometry import wrap
 from .material import return_strength
 from .sensor import SensorConfig
 from .turntable import Turntable

@@ -20,7 +20,7 @@ import numpy as np
 import shapely
 from shapely.geometry import LineString, Point, Polygon
 
-from .angles import wrap
+from .geometry import wrap
 from .config import Section, default_config_path, load_yaml
 from .material import Material, lookup, materials_from_config
 
