@@ -1,6 +1,6 @@
 """Classification speed on paper-B scans, on one core; and the cost of denser references.
 
-    python benchmarks/classify.py [--seed N]
+    python benchmarks/classify.py [--seed N] [--protocol paper-b|paper-b-hard]
 
 Scans per second for each method on paper B's 160 test scans (801 positions, two sensors),
 and each method's cost with references every 0.5 cm against every 2.5 cm (paper A: the cost
@@ -32,11 +32,12 @@ def rate(clf, tests, repeat=9):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--protocol", choices=("paper-b", "paper-b-hard"), default="paper-b")
     args = ap.parse_args()
     lab = Lab()
-    tests = lab.paper_b(args.seed)
+    tests = lab.test_set(args.protocol, args.seed)
     coarse, fine = lab.references(2, args.seed), lab.references(2, args.seed, step_m=0.005)
-    print(f"paper-B scans: {tests.n_scans} x {tests.n_sensors} sensors x {tests.scan_angle_rad.size} positions; "
+    print(f"{args.protocol} scans: {tests.n_scans} x {tests.n_sensors} sensors x {tests.scan_angle_rad.size} positions; "
           f"references: {coarse.n_scans} (2.5 cm) and {fine.n_scans} (0.5 cm); seed {args.seed}")
     print(f"{'method':<10}{'scans/s':>10}{'scans/s 0.5 cm':>16}{'cost ratio':>12}")
     for m in METHODS:

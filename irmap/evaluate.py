@@ -31,31 +31,49 @@ PAPER_FIGURES = {
 }
 
 
-def score(detections: list[Detection], truth: ScanSet) -> dict:
+def score(detections: list[Detection], truth: ScanSet, bounds: np.ndarray | None = None) -> dict:
     """Confusion matrix and errors of ``detections`` against ``truth`` (one per scan).
 
     Range and azimuth errors are absolute, over every scan of a true type (the papers' Table 4
-    averages them so), undecided scans left out of the means.
+    averages them so), undecided scans left out of the means. ``bounds (n, 2)``, when given:
+    each scan's Cramer-Rao standard deviations of range (m) and azimuth (rad)
+    (:meth:`irmap.protocol.Lab.bounds`); the report then holds, over the same scans as the
+    errors, the mean absolute error an efficient estimator would reach, sqrt(2 / pi) sigma
+    (``range_bound_cm``, ``azimuth_bound_deg``), and the ratios error / bound.
     """
+    from .limits import BOUND_SCALE
+
     if len(detections) != truth.n_scans:
         raise ValueError(f"{len(detections)} detections for {truth.n_scans} scans")
     cols = list(TARGET_TYPES) + [UNDECIDED]
     m = np.zeros((4, 5), dtype=int)
     r_err = [[] for _ in range(4)]
     a_err = [[] for _ in range(4)]
-    for d, t, r, a in zip(detections, truth.truth_type, truth.truth_range_m, truth.truth_azimuth_rad):
+    r_bnd = [[] for _ in range(4)]
+    a_bnd = [[] for _ in range(4)]
+    if bounds is not None and np.shape(bounds) != (truth.n_scans, 2):
+        raise ValueError(f"bounds of shape {np.shape(bounds)} for {truth.n_scans} scans (expected ({truth.n_scans}, 2))")
+    for k, (d, t, r, a) in enumerate(zip(detections, truth.truth_type, truth.truth_range_m, truth.truth_azimuth_rad)):
         if t not in TARGET_TYPES:
             continue
         i = TARGET_TYPES.index(t)
         m[i, cols.index(d.type if d.type in cols else UNDECIDED)] += 1
         if math.isfinite(d.range_m) and math.isfinite(r):
             r_err[i].append(abs(d.range_m - r) * 100)
+            if bounds is not None:
+                r_bnd[i].append(BOUND_SCALE * bounds[k, 0] * 100)
         if math.isfinite(d.azimuth_rad) and math.isfinite(a):
             a_err[i].append(math.degrees(abs(difference(d.azimuth_rad, a))))
-    return _summary(m, r_err, a_err)
+            if bounds is not None:
+                a_bnd[i].append(math.degrees(BOUND_SCALE * bounds[k, 1]))
+    return _summary(m, r_err, a_err, r_bnd if bounds is not None else None, a_bnd if bounds is not None else None)
 
 
-def _summary(m, r_err, a_err) -> dict:
+def _mean(x) -> float:
+    return float(np.mean(x)) if len(x) else math.nan
+
+
+def _summary(m, r_err, a_err, r_bnd=None, a_bnd=None) -> dict:
     n_true = m.sum(axis=1)
     n_found = m[:, :4].sum(axis=0)
     correct = np.diag(m[:, :4])
@@ -69,9 +87,15 @@ def _summary(m, r_err, a_err) -> dict:
             "range_mae_cm": float(np.mean(r_err[i])) if r_err[i] else math.nan,
             "azimuth_mae_deg": float(np.mean(a_err[i])) if a_err[i] else math.nan,
         }
+        if r_bnd is not None:
+            per_type[t] |= _bound_keys(r_err[i], a_err[i], r_bnd[i], a_bnd[i])
     all_r = [x for e in r_err for x in e]
     all_a = [x for e in a_err for x in e]
-    return {
+    extra = {}
+    if r_bnd is not None:
+        extra = _bound_keys(all_r, all_a, [x for e in r_bnd for x in e], [x for e in a_bnd for x in e])
+        extra["_bounds"] = (r_bnd, a_bnd)
+    return extra | {
         "n": int(m.sum()),
         "accuracy": float(correct.sum() / max(m.sum(), 1)),
         "confusion": {"labels": list(TARGET_TYPES), "columns": list(TARGET_TYPES) + [UNDECIDED],
@@ -83,11 +107,22 @@ def _summary(m, r_err, a_err) -> dict:
     }
 
 
+def _bound_keys(r_err, a_err, r_bnd, a_bnd) -> dict:
+    rb, ab = _mean(r_bnd), _mean(a_bnd)
+    return {"range_bound_cm": rb, "azimuth_bound_deg": ab,
+            "range_ratio": _mean(r_err) / rb if rb > 0 else math.nan,
+            "azimuth_ratio": _mean(a_err) / ab if ab > 0 else math.nan}
+
+
 def combine(reports: list[dict]) -> dict:
-    """Several runs (seeds) as one: confusion matrices summed, errors pooled."""
+    """Several runs (seeds) as one: confusion matrices summed, errors (and bounds) pooled."""
     m = sum(np.array(r["confusion"]["matrix"]) for r in reports)
     r_err = [[x for r in reports for x in r["_errors"][0][i]] for i in range(4)]
     a_err = [[x for r in reports for x in r["_errors"][1][i]] for i in range(4)]
+    if all("_bounds" in r for r in reports):
+        r_bnd = [[x for r in reports for x in r["_bounds"][0][i]] for i in range(4)]
+        a_bnd = [[x for r in reports for x in r["_bounds"][1][i]] for i in range(4)]
+        return _summary(m, r_err, a_err, r_bnd, a_bnd)
     return _summary(m, r_err, a_err)
 
 
@@ -119,7 +154,10 @@ def format_report(report: dict, protocol: str, method: str, title: str = "") -> 
         lines.append(f"{SHORT[t]:<6}" + "".join(f"{(v if v else '-'):>7}" for v in mm[i]) + f"{mm[i].sum():>8}")
     lines.append(f"{'total':<6}" + "".join(f"{v:>7}" for v in mm.sum(axis=0)) + f"{mm.sum():>8}")
     lines.append("")
+    bounded = "range_bound_cm" in report
     head = f"{'type':<8}{'correct %':>10}{'err I %':>9}{'err II %':>10}{'range cm':>10}{'azim deg':>10}"
+    if bounded:
+        head += f"{'r/bound':>9}{'a/bound':>9}"
     if paper:
         head += "   | paper:" + (f"{'correct %':>10}" if "correct" in paper else "") + \
                 (f"{'range cm':>9}{'azim deg':>9}" if "range_cm" in paper else "") + \
@@ -129,6 +167,8 @@ def format_report(report: dict, protocol: str, method: str, title: str = "") -> 
         p = report["per_type"][t]
         row = (f"{SHORT[t]:<8}{100 * p['correct_rate']:>10.1f}{100 * p['error_1']:>9.1f}{100 * p['error_2']:>10.1f}"
                f"{p['range_mae_cm']:>10.2f}{p['azimuth_mae_deg']:>10.2f}")
+        if bounded:
+            row += f"{p['range_ratio']:>9.1f}{p['azimuth_ratio']:>9.1f}"
         if paper:
             row += "   |       "
             if "correct" in paper:
@@ -139,7 +179,11 @@ def format_report(report: dict, protocol: str, method: str, title: str = "") -> 
                 row += f"{100 * paper['error_1'][i]:>9.1f}{100 * paper['error_2'][i]:>9.1f}"
         lines.append(row)
     lines.append(f"{'overall':<8}{100 * report['accuracy']:>10.1f}{'':>19}"
-                 f"{report['range_mae_cm']:>10.2f}{report['azimuth_mae_deg']:>10.2f}")
+                 f"{report['range_mae_cm']:>10.2f}{report['azimuth_mae_deg']:>10.2f}"
+                 + (f"{report['range_ratio']:>9.1f}{report['azimuth_ratio']:>9.1f}" if bounded else ""))
+    if bounded:
+        lines.append(f"bound:  range {report['range_bound_cm']:.4f} cm, azimuth {report['azimuth_bound_deg']:.4f} deg "
+                     f"(Cramer-Rao, as a mean absolute error; r/bound, a/bound: error / bound)")
     if paper:
         lines.append(f"paper:  {100 * paper['accuracy']:.1f} % correct, range {paper['range_mae_cm']:.2f} cm, "
                      f"azimuth {paper['azimuth_mae_deg']:.2f} deg")

@@ -227,3 +227,109 @@ def test_a_mask_too_small_to_tell_range_from_azimuth_has_no_fit_covariance(proto
         details = {}
         method.fit(lib, lib.angles_rad, scan, mask=mask, types=("plane",), prepared=prepared, details=details)
         assert method.covariance(lib, "plane", details[0], prepared) is None
+
+
+# -- best, batched and with a gain ---------------------------------------------------------
+def test_the_gain_solvers_are_the_least_squares_optimum_summed_directly():
+    """The closed forms of the batched fit against the squared error summed directly: one
+    gain (with and without its prior, and fixed at 1), and a gain per side of the vertex."""
+    from irmap.classify.batched import _solve, _solve_sides
+
+    rng = np.random.default_rng(8)
+    p, mid = 60, 25
+    a, b = rng.uniform(1, 3, p), rng.uniform(1, 3, p)
+    side = np.arange(p) < mid
+    obs = np.where(side, 0.8, 1.15) * (a + 0.35 * (b - a)) + rng.normal(0, 0.02, p)
+
+    def sums(w):
+        return [np.array(v)[None, None, None] for v in (obs @ (w * a), obs @ (w * b), a @ (w * a), a @ (w * b),
+                                                         b @ (w * b))]
+
+    x0, x1, yaa, yab, ybb = sums(np.ones(p))
+    oo = np.array(obs @ obs)[None, None, None]
+    for lam in (0.0, 3.0, np.inf):
+        sse, t, g = _solve(x0, x1, yaa, yab, ybb, oo, np.array(lam), False)
+        m = a + t.item() * (b - a)
+        assert sse.item() == pytest.approx(np.sum((obs - g.item() * m) ** 2) + (0 if np.isinf(lam) else lam)
+                                           * (g.item() - 1) ** 2, rel=1e-9)
+        # nothing nearby does better: the blend and the gain are the optimum
+        grid = [(tt, gg) for tt in np.linspace(0, 1, 101) for gg in ([1.0] if np.isinf(lam) else np.linspace(0.8, 1.3, 101))]
+        direct = min(np.sum((obs - gg * (a + tt * (b - a))) ** 2) + (0 if np.isinf(lam) else lam) * (gg - 1) ** 2
+                     for tt, gg in grid)
+        assert sse.item() <= direct + 1e-9
+    left, right = sums(side.astype(float)), sums((~side).astype(float))
+    yl, yr = np.stack(left[2:], axis=-1), np.stack(right[2:], axis=-1)
+    _, t0, _ = _solve(x0, x1, yaa, yab, ybb, oo, np.array(1e-9), False)
+    sse, t = _solve_sides(left[0], left[1], yl, right[0], right[1], yr, oo, np.array(1e-9), t0, False, rounds=6)
+    m = a + t.item() * (b - a)
+    gl = (obs[side] @ m[side]) / (m[side] @ m[side])
+    gr = (obs[~side] @ m[~side]) / (m[~side] @ m[~side])
+    assert sse.item() == pytest.approx(np.sum((obs - np.where(side, gl, gr) * m) ** 2), rel=1e-6)
+    assert t.item() == pytest.approx(0.35, abs=0.02) and gl == pytest.approx(0.8, abs=0.01)
+
+
+def test_best_finds_a_brighter_target_at_its_range_and_azimuth(protocol_sets):
+    """A scan that is a blend of two edge references, 6 % brighter, turned by 13 grid steps:
+    best reads its range from the shape (to a millimetre) and its azimuth to a hundredth of
+    a degree; with the gain fixed at the references' the range is off by centimetres."""
+    from irmap.classify.batched import BatchSettings, fit_many
+    from irmap.references import ReferenceLibrary
+
+    lib = ReferenceLibrary(protocol_sets["refs-dual"])
+    r = lib["edge"]
+    j = r.range_m.size // 2
+    blend = 0.6 * r.scans[j] + 0.4 * r.scans[j + 1]
+    scan = np.zeros_like(blend)
+    scan[:, 13:] = 1.06 * blend[:, :-13]
+    step = float(np.median(np.diff(lib.angles_rad)))
+    cost, ranges, azimuths, saturated = fit_many(lib, lib.angles_rad, scan[None], BatchSettings())
+    assert int(np.argmin(cost[0])) == 2 and not saturated[0]
+    assert ranges[0, 2] == pytest.approx(r.range_m[j] + 0.4 * (r.range_m[j + 1] - r.range_m[j]), abs=1e-3)
+    assert math.degrees(azimuths[0, 2]) == pytest.approx(math.degrees(13 * step), abs=0.01)
+    _, fixed, _, _ = fit_many(lib, lib.angles_rad, scan[None], BatchSettings(gain_sigma=None))
+    assert abs(fixed[0, 2] - ranges[0, 2]) > 0.005
+
+
+def test_best_one_scan_at_a_time_is_best_batched(protocol_sets):
+    clf = Classifier(protocol_sets["refs-dual"], "best", calibrated=False)
+    tests = protocol_sets["paper-b"].select(slice(0, 24, 3))
+    lib = clf.library.on_grid(tests.scan_angle_rad)
+    many = clf.method.estimate_many(lib, tests.scan_angle_rad, tests.intensity_v)
+    for scan, e in zip(tests.intensity_v, many):
+        one = clf.method.estimate(lib, tests.scan_angle_rad, scan)
+        assert one.type == e.type and one.range_m == pytest.approx(e.range_m) and one.azimuth_rad == pytest.approx(e.azimuth_rad)
+
+
+@pytest.mark.parametrize("protocol", ["paper-a-hard", "paper-b-hard"])
+def test_best_on_a_hard_protocol_is_right_and_never_below_the_matched_filter(protocol_sets, small_lab, protocol):
+    import dataclasses
+
+    from irmap.protocol import Lab
+
+    lab = Lab(small_lab.sensor, small_lab.targets, dataclasses.replace(small_lab.protocol, a_per_type=5, b_per_type=5))
+    tests = lab.test_set(protocol, seed=11)
+    refs = protocol_sets["refs-single" if protocol == "paper-a-hard" else "refs-dual"]
+    best = score(Classifier(refs, "best").classify(tests), tests)
+    matched = score(Classifier(refs, "matched").classify(tests), tests)
+    assert best["accuracy"] == 1.0 and matched["accuracy"] <= best["accuracy"]
+    assert best["range_mae_cm"] < matched["range_mae_cm"] and best["range_mae_cm"] < 2.0
+    assert best["azimuth_mae_deg"] < 1.5
+
+
+def test_two_humps_are_told_from_one_with_noise_and_a_plateau():
+    from irmap.classify.batched import double_humped
+
+    x = np.linspace(-60, 60, 200)
+    rng = np.random.default_rng(2)
+    two = 5 * np.exp(-0.5 * ((x + 40) / 4) ** 2) + 3 * np.exp(-0.5 * ((x - 42) / 4) ** 2) + 0.5
+    one = 6 * np.exp(-0.5 * (x / 5) ** 2)
+    plateau = np.minimum(12 * np.exp(-0.5 * (x / 8) ** 2), 10.7)
+    shallow = 5 * np.exp(-0.5 * ((x + 4.5) / 4) ** 2) + 5 * np.exp(-0.5 * ((x - 4.5) / 4) ** 2)   # a 4 % dip
+    rows = np.stack([two, one, plateau, shallow]) + rng.normal(0, 0.01, (4, x.size))
+    assert double_humped(rows, 0.01).tolist() == [True, False, False, False]
+    deeper = 5 * np.exp(-0.5 * ((x + 5) / 4) ** 2) + 5 * np.exp(-0.5 * ((x - 5) / 4) ** 2)    # a 13 % dip
+    assert double_humped(deeper[None], 0.01).tolist() == [True]
+    # a second hump of 1 V: a hump beside a noise of 0.01 V, not beside one of 0.5 V (8 sigmas)
+    small = 5 * np.exp(-0.5 * ((x + 40) / 4) ** 2) + 1 * np.exp(-0.5 * ((x - 42) / 4) ** 2)
+    assert double_humped(small[None], 0.01).tolist() == [True]
+    assert double_humped(small[None], 0.5).tolist() == [False]

@@ -28,6 +28,9 @@ __all__ = ["METHODS", "Classifier", "make_method", "RuleThresholds"]
 
 METHODS = ("rules", "ls-maxdip", "ls-cog", "matched", "best")
 _MIN_POSITIONS = 16
+# ``best``'s prior on a scan's gain relative to its references (TemplateFit.gain_sigma), chosen
+# on seeds 10-14 of the four protocols (docs/classification.md)
+BEST_GAIN_SIGMA = 0.01
 
 
 def make_method(name: str, **options):
@@ -40,7 +43,7 @@ def make_method(name: str, **options):
     if name == "matched":
         return MatchedFilter()
     if name == "best":
-        return TemplateFit()
+        return TemplateFit(gain_sigma=BEST_GAIN_SIGMA, batched=True)
     raise ValueError(f"unknown method {name!r}; expected one of {', '.join(METHODS)}")
 
 

@@ -35,20 +35,47 @@ _MIN_OVERLAP = 0.5       # of the mask that a shift must keep inside the window 
 class TemplateFit:
     name = "best"
 
-    def __init__(self, search_rad: float = math.radians(4.0), neighbours: int = 4):
+    def __init__(self, search_rad: float = math.radians(4.0), neighbours: int = 4, gain_sigma: float | None = None,
+                 batched: bool = False):
         self.search_rad = search_rad          # shifts tried either side of the scan's centre
         self.neighbours = neighbours          # reference pairs tried either side of the intensity bracket
+        # the scan's gain relative to the references' (drift, reflectivity) as an unknown with
+        # a Gaussian prior of this sigma, in units of the fit's residual per position (see
+        # fit()); None: the gain is the references' (fit()'s default, the room detector's)
+        self.gain_sigma = gain_sigma
+        # estimate() of a whole scan by the batched fit (irmap.classify.batched), as
+        # estimate_many() does, so that calibration and classification agree
+        self.batched = batched
 
     def estimate(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray, summary=None,
                  mask: np.ndarray | None = None, types=TARGET_TYPES) -> Estimate:
         """The best type for ``scan (s, p)``; ``mask (s, p)``: the positions to compare (all by
         default), ``types``: the types to try (the others score -inf)."""
-        costs, ranges, azimuths, saturated = self.fit(lib, angles, scan, summary, mask, types)
+        if self.batched and mask is None and tuple(types) == TARGET_TYPES:
+            return self.estimate_many(lib, angles, np.asarray(scan, float)[None])[0]
+        costs, ranges, azimuths, saturated = self.fit(lib, angles, scan, summary, mask, types,
+                                                      gain_sigma=self.gain_sigma)
         k = int(np.argmin(costs))
         if not np.isfinite(costs[k]):
             return Estimate(UNDECIDED, math.nan, math.nan, None, saturated)
         scores = -costs / max(float(costs[k]), 1e-12)
         return Estimate(TARGET_TYPES[k], float(ranges[k]), float(azimuths[k]), scores, saturated)
+
+    def estimate_many(self, lib: ReferenceLibrary, angles: np.ndarray, scans: np.ndarray) -> list[Estimate]:
+        """:meth:`estimate` of every scan of ``scans (n, s, p)``, batched over scans and
+        types (:mod:`irmap.classify.batched`); ``angles`` is the library's grid."""
+        from .batched import BatchSettings, fit_many
+
+        st = BatchSettings(self.search_rad, self.neighbours, gain_sigma=self.gain_sigma)
+        costs, ranges, azimuths, saturated = fit_many(lib, np.asarray(angles, float), np.asarray(scans, float), st)
+        out = []
+        for c, r, a, sat in zip(costs, ranges, azimuths, saturated):
+            k = int(np.argmin(c))
+            if not np.isfinite(c[k]):
+                out.append(Estimate(UNDECIDED, math.nan, math.nan, None, bool(sat)))
+                continue
+            out.append(Estimate(TARGET_TYPES[k], float(r[k]), float(a[k]), -c / max(float(c[k]), 1e-12), bool(sat)))
+        return out
 
     def prepare(self, angles: np.ndarray, scan: np.ndarray, noise_v: float, summary=None,
                 mask: np.ndarray | None = None) -> "Prepared":
@@ -63,15 +90,23 @@ class TemplateFit:
 
     def fit(self, lib: ReferenceLibrary, angles: np.ndarray, scan: np.ndarray, summary=None,
             mask: np.ndarray | None = None, types=TARGET_TYPES, prepared: "Prepared | None" = None,
-            details: dict | None = None):
+            details: dict | None = None, gain_sigma: float | None = None):
         """Per type (4,): the squared error of the best fit (scaled to the whole window, inf
         for a type not tried), its range and azimuth; and whether the scan is saturated.
         ``prepared``: :meth:`prepare`'s result for this scan and mask, when several libraries
         fit the same window; ``details``, when given, gets each type's best fit as
-        ``{type index: FitDetail}`` (for :meth:`covariance`)."""
+        ``{type index: FitDetail}`` (for :meth:`covariance`). ``gain_sigma``: fit a gain g
+        with the target, model g ((1 - t) R_j + t R_{j+1}), with a Gaussian prior of this
+        sigma about 1, in units of the free fit's best residual per position (the scan's
+        noise, jitter and the references' misfit alike), so that the prior weighs against
+        the squared error as a likelihood of that noise would (None: g = 1; a saturated scan
+        is always fitted with g = 1, a plateau does not scale)."""
         pr = prepared or self.prepare(angles, scan, lib.noise_v, summary, mask)
         level, step, n_shift, shifts, p = pr.level_v, pr.step_rad, pr.n_shift, pr.shifts, scan.shape[-1]
         saturated = level >= lib.saturation_v - lib.saturation_tol_v
+        prior = None
+        if gain_sigma is not None and not saturated:
+            prior = 1.0 / gain_sigma ** 2
         costs, ranges, azimuths = np.full(4, np.inf), np.full(4, np.nan), np.full(4, np.nan)
         tried = []
         for k, kind in enumerate(TARGET_TYPES):
@@ -91,7 +126,7 @@ class TemplateFit:
         for (k, r, pairs, products, _), centre in zip(tried, centres):
             for _ in range(_RECENTRES):          # follow the optimum if it sits on the window's edge
                 first = centre - n_shift
-                cost, j, t, g = _fit(*shifts.window(first, 2 * n_shift + 1), r.scans, pairs, products)
+                cost, j, t, g = _fit(*shifts.window(first, 2 * n_shift + 1), r.scans, pairs, products, prior)
                 if 0 < g < 2 * n_shift:
                     break
                 centre = first + g
@@ -268,7 +303,7 @@ def _products(refs):
     return np.stack([a, d], axis=1), np.concatenate([np.zeros((k - 1, 3, 1)), np.cumsum(squares, axis=-1)], axis=-1)
 
 
-def _fit(o, w, oo, count, spans, bounds, refs, pairs, products=None):
+def _fit(o, w, oo, count, spans, bounds, refs, pairs, products=None, gain_prior=None):
     """Best blend of each reference pair at each shift.
 
     o (g, c): the masked observation at each shift on the runs ``spans`` of (s p);
@@ -299,18 +334,52 @@ def _fit(o, w, oo, count, spans, bounds, refs, pairs, products=None):
         y = y.reshape(g, m, 3)
     else:
         y = (pick[:, :, bounds[1]] - pick[:, :, bounds[0]]).sum(axis=2).transpose(2, 0, 1)   # (g, m, 3)
-    num = x[..., 1] - y[..., 1]                                        # sum w (o - a) d
-    den = y[..., 2]                                                    # sum w d^2
-    ee = oo[:, None] - 2.0 * x[..., 0] + y[..., 0]                     # sum w (o - a)^2
-    ratio = np.maximum(num / np.maximum(den, 1e-300), 0.0)             # (np.clip costs more, here)
-    t = np.minimum(ratio, 1.0)
-    if first + m == refs.shape[0] - 1:
-        # past the farthest reference the blend may go one step beyond it
-        t[:, -1] = np.minimum(ratio[:, -1], 2.0)
-    sse = np.maximum(ee - t * (2.0 * num - t * den), 0.0)
+    if gain_prior is None:
+        num = x[..., 1] - y[..., 1]                                        # sum w (o - a) d
+        den = y[..., 2]                                                    # sum w d^2
+        ee = oo[:, None] - 2.0 * x[..., 0] + y[..., 0]                     # sum w (o - a)^2
+        ratio = np.maximum(num / np.maximum(den, 1e-300), 0.0)             # (np.clip costs more, here)
+        t = np.minimum(ratio, 1.0)
+        if first + m == refs.shape[0] - 1:
+            # past the farthest reference the blend may go one step beyond it
+            t[:, -1] = np.minimum(ratio[:, -1], 2.0)
+        sse = np.maximum(ee - t * (2.0 * num - t * den), 0.0)
+    else:
+        # the prior's weight: 1 / sigma_g^2 in units of the fit's own residual variance per
+        # position (the free-gain fit's best), which holds the scan's noise, its jitter and
+        # the references' misfit alike
+        last = first + m == refs.shape[0] - 1
+        free, _ = _gain_fit(x, y, oo, 0.0, last)
+        live = count > 0
+        s2 = float(np.min(free[live] / count[live, None])) if live.any() else 0.0
+        sse, t = _gain_fit(x, y, oo, gain_prior * max(s2, 1e-12), last)
     cost = np.where(count[:, None] > 0, sse * (q / np.maximum(count, 1.0))[:, None], np.inf)
     gi, j = divmod(int(np.argmin(cost)), m)
     return cost, j, float(t[gi, j]), gi
+
+
+def _gain_fit(x, y, oo, lam, last):
+    """The blend t and gain g minimising sum w (o - g (a + t d))^2 + lam (g - 1)^2 at every
+    shift and pair: x (g, m, 2) the sums o a, o d; y (g, m, 3) the sums a², a d, d²; oo (g,).
+    Jointly, with u = g t, the cost is quadratic in (g, u): the free optimum's t = u / g is
+    clipped to [0, 1] ([0, 2] for the farthest pair, ``last``), then g is the best for that
+    t. Returns the cost (g, m) and t (g, m)."""
+    xa, xd = x[..., 0], x[..., 1]
+    yaa, yad, ydd = y[..., 0], y[..., 1], y[..., 2]
+    a11 = yaa + lam
+    b1 = xa + lam
+    det = a11 * ydd - yad * yad
+    gain = (b1 * ydd - yad * xd) / np.where(det > 0, det, 1.0)
+    u = (a11 * xd - yad * b1) / np.where(det > 0, det, 1.0)
+    ratio = np.where((det > 0) & (gain > 0), u / np.where(gain > 0, gain, 1.0), 0.0)
+    t = np.minimum(np.maximum(ratio, 0.0), 1.0)
+    if last:
+        t[:, -1] = np.minimum(np.maximum(ratio[:, -1], 0.0), 2.0)
+    xm = xa + t * xd                                                   # sum o m, m = a + t d
+    mm = yaa + t * (2.0 * yad + t * ydd)                               # sum m^2
+    gain = (xm + lam) / np.maximum(mm + lam, 1e-300)
+    sse = oo[:, None] - 2.0 * gain * xm + gain * gain * mm + lam * (gain - 1.0) ** 2
+    return np.maximum(sse, 0.0), t
 
 
 def _refine(thetas, cost, g):
