@@ -90,6 +90,12 @@ def _add_method_options(p: argparse.ArgumentParser, allow_all: bool = False) -> 
                    help="rules only: thresholds determined from the references (default) or paper B's 6.75 deg / 0.65")
 
 
+def _method_names() -> tuple:
+    from .classify import METHODS
+
+    return METHODS
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="irmap", description="Infrared feature mapping with IR turntable scans.")
     parser.add_argument("--version", action="version", version=f"irmap {_version()}")
@@ -98,8 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="simulate the papers' protocols into datasets",
                          description="Simulate the papers' protocols on the built-in rig and write datasets "
                                      "(NAME.npz + NAME.json, see docs/formats.md).")
-    sim.add_argument("what", choices=("protocols", "references", "paper-a", "paper-b"),
-                     help="protocols: all four datasets; references: reference scans; paper-a / paper-b: test sets")
+    sim.add_argument("what", choices=("protocols", "references", "paper-a", "paper-b", "paper-a-hard", "paper-b-hard"),
+                     help="protocols: the papers' four datasets; references: reference scans; paper-a / paper-b: "
+                          "test sets; paper-a-hard / paper-b-hard: the same with nuisances")
     sim.add_argument("--rig", choices=("single", "dual"), default="single", help="references only: one sensor or two")
     sim.add_argument("--step-cm", type=_positive, help="references only: range step (default from the protocols config)")
     sim.add_argument("--seed", type=_seed, default=0, help="seed of every random draw (default 0)")
@@ -122,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("evaluate", help="score a method on a paper's protocol, beside the paper's figures",
                         description="Simulate a protocol's references and test set (or take given ones), classify the "
                                     "tests and print the confusion matrix and errors in the papers' layout.")
-    ev.add_argument("--protocol", required=True, choices=("paper-a", "paper-b"))
+    ev.add_argument("--protocol", required=True, choices=("paper-a", "paper-b", "paper-a-hard", "paper-b-hard"))
     _add_method_options(ev, allow_all=True)
     ev.add_argument("--seed", type=_seed, default=0, help="seed of the simulated datasets (default 0)")
     ev.add_argument("--seeds", type=_seed_range, metavar="A-B", help="several seeds, pooled (e.g. 0-4)")
@@ -131,7 +138,22 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--refs", metavar="REFS", help="reference dataset instead of simulating one")
     ev.add_argument("--tests", metavar="TESTS", help="test dataset instead of simulating one")
     ev.add_argument("--json", action="store_true", help="print the report as JSON")
+    ev.add_argument("--no-bound", action="store_true",
+                    help="skip the Cramer-Rao bound (the error / bound columns) of simulated test sets")
     _add_config_options(ev)
+
+    lim = sub.add_parser("limits", help="the Cramer-Rao bound of range and azimuth beside each method's error",
+                         description="For each type, the Cramer-Rao bound of range and azimuth over the protocol's "
+                                     "draws (the simulator's forward model, the nuisances as unknowns with their "
+                                     "priors), as the mean absolute error of an efficient estimator, beside each "
+                                     "method's mean absolute error on the same scans.")
+    lim.add_argument("--protocol", required=True, choices=("paper-a", "paper-b", "paper-a-hard", "paper-b-hard"))
+    lim.add_argument("--method", default="all", choices=_method_names() + ("all", "none"),
+                     help="methods to score beside the bound (default all; none: the bound only)")
+    lim.add_argument("--seed", type=_seed, default=0, help="seed of the simulated datasets (default 0)")
+    lim.add_argument("--seeds", type=_seed_range, metavar="A-B", help="several seeds, pooled (e.g. 0-4)")
+    lim.add_argument("--json", action="store_true", help="print the bounds and errors as JSON")
+    _add_config_options(lim)
 
     fig = sub.add_parser("figures", help="draw the analogues of paper A's Figures 3-7 and paper B's Figure 3",
                          description="Simulate reference scans and draw them as PNG files.")
@@ -166,6 +188,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output file (nav2: the .yaml; its .pgm is written beside it)")
     exp.add_argument("--resolution-cm", type=_positive, default=5.0, help="nav2 cell size (default 5 cm)")
     exp.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+
+    mrg = sub.add_parser("merge", help="align and fuse feature maps of sessions that started apart",
+                         description="Align each map to the first from the landmarks they share (a robust "
+                                     "estimate that survives wrong candidate matches), fuse them and write one "
+                                     "map in the first map's frame (map.json format).")
+    mrg.add_argument("maps", nargs="+", metavar="MAP", help="map.json files or session folders holding one (two or more)")
+    mrg.add_argument("-o", "--output", required=True, metavar="MERGED", help="the merged map (a map.json)")
 
     from .rigtools import add_commands
 
@@ -230,9 +259,9 @@ def _cmd_simulate(args) -> int:
                 ("paper-b", lambda: lab.paper_b(args.seed))]
     else:
         name = {"references": f"references-{args.rig}"}.get(args.what, args.what)
-        n = 2 if (args.what == "paper-b" or (args.what == "references" and args.rig == "dual")) else 1
-        make = {"references": lambda: lab.references(n, args.seed, None if args.step_cm is None else args.step_cm / 100),
-                "paper-a": lambda: lab.paper_a(args.seed), "paper-b": lambda: lab.paper_b(args.seed)}[args.what]
+        n = 2 if (args.what.startswith("paper-b") or (args.what == "references" and args.rig == "dual")) else 1
+        make = (lambda: lab.references(n, args.seed, None if args.step_cm is None else args.step_cm / 100)) \
+            if args.what == "references" else (lambda: lab.test_set(args.what, args.seed))
         target = Path(args.out) if args.out else Path("data") / f"{name}.npz"
         out, jobs = target.parent, [(target.stem, make)]
     print(f"seed {args.seed}")
@@ -304,7 +333,7 @@ def _cmd_evaluate(args) -> int:
     from .dataset import load
     from .evaluate import PAPER_FIGURES, combine, format_report, public, score
 
-    n_sensors = 1 if args.protocol == "paper-a" else 2
+    n_sensors = 1 if args.protocol.startswith("paper-a") else 2
     methods = [m for m in METHODS if not (m == "rules" and n_sensors == 1)] if args.method == "all" else [args.method]
     if args.method == "rules" and n_sensors == 1:
         raise ConfigErrorForCli("the rules method needs two sensors: use --protocol paper-b")
@@ -318,6 +347,7 @@ def _cmd_evaluate(args) -> int:
     lab = None if args.refs else _lab(args)
     reports = {m: [] for m in methods}
     for seed in seeds:
+        bounds = None
         if args.refs:
             refs, tests = load(args.refs), load(args.tests)
             if tests.n_sensors != n_sensors:
@@ -325,11 +355,11 @@ def _cmd_evaluate(args) -> int:
                                         f"is a {n_sensors}-sensor protocol")
         else:
             refs = lab.references(n_sensors, seed)
-            make = lab.paper_a if args.protocol == "paper-a" else lab.paper_b
-            tests = make(seed, reflectivity_spread=args.reflectivity_spread)
+            tests = lab.test_set(args.protocol, seed, reflectivity_spread=args.reflectivity_spread)
+            bounds = None if args.no_bound else lab.bounds(tests)
         for m in methods:
             clf = Classifier(refs, m, thresholds=args.thresholds)
-            reports[m].append(score(clf.classify(tests), tests))
+            reports[m].append(score(clf.classify(tests), tests, bounds))
     pooled = {m: (combine(r) if len(r) > 1 else r[0]) for m, r in reports.items()}
     if args.json:
         out = {m: public(r) | {"protocol": args.protocol, "method": m, "seeds": None if args.refs else seeds,
@@ -345,12 +375,89 @@ def _cmd_evaluate(args) -> int:
                             f"{args.protocol}, method {m}{thr}, {report['n']} scans ({src}{spread})"))
         print()
     if len(pooled) > 1:
-        print(f"{'method':<11}{'correct %':>10}{'range cm':>10}{'azim deg':>10}   paper: correct %, range cm, azim deg")
+        bounded = all("range_ratio" in r for r in pooled.values())
+        print(f"{'method':<11}{'correct %':>10}{'range cm':>10}{'azim deg':>10}"
+              + (f"{'r/bound':>9}{'a/bound':>9}" if bounded else "") + "   paper: correct %, range cm, azim deg")
         for m, r in pooled.items():
             p = PAPER_FIGURES.get((args.protocol, m))
             ref = f"{100 * p['accuracy']:.1f}, {p['range_mae_cm']:.2f}, {p['azimuth_mae_deg']:.2f}" if p else "-"
-            print(f"{m:<11}{100 * r['accuracy']:>10.1f}{r['range_mae_cm']:>10.2f}{r['azimuth_mae_deg']:>10.2f}   {ref}")
+            print(f"{m:<11}{100 * r['accuracy']:>10.1f}{r['range_mae_cm']:>10.2f}{r['azimuth_mae_deg']:>10.2f}"
+                  + (f"{r['range_ratio']:>9.1f}{r['azimuth_ratio']:>9.1f}" if bounded else "") + f"   {ref}")
+        if bounded:
+            r = next(iter(pooled.values()))
+            print(f"bound      {'':>10}{r['range_bound_cm']:>10.4f}{r['azimuth_bound_deg']:>10.4f}   (Cramer-Rao, as a mean "
+                  f"absolute error, over the scans {next(iter(pooled))} located; each ratio is over its method's own)")
     return 0
+
+
+def _cmd_limits(args) -> int:
+    import json
+
+    from irmap_robot.world import TARGET_TYPES
+
+    from .classify import METHODS, Classifier
+    from .evaluate import combine, public, score
+    from .protocol import protocol_sensors
+
+    if args.seeds and args.seed:
+        raise ConfigErrorForCli("give --seed or --seeds, not both")
+    n_sensors = protocol_sensors(args.protocol)
+    if args.method == "rules" and n_sensors == 1:
+        raise ConfigErrorForCli("the rules method needs two sensors: use --protocol paper-b or paper-b-hard")
+    methods = {"all": [m for m in METHODS if not (m == "rules" and n_sensors == 1)], "none": []}.get(
+        args.method, [args.method])
+    seeds = args.seeds or [args.seed]
+    lab = _lab(args)
+    bound_reports, reports = [], {m: [] for m in methods}
+    for seed in seeds:
+        tests = lab.test_set(args.protocol, seed)
+        bounds = lab.bounds(tests, progress=f"bounds, seed {seed}")
+        exact = [_exact(t, r, a) for t, r, a in zip(tests.truth_type, tests.truth_range_m, tests.truth_azimuth_rad)]
+        bound_reports.append(score(exact, tests, bounds))
+        if methods:
+            refs = lab.references(n_sensors, seed)
+            for m in methods:
+                reports[m].append(score(Classifier(refs, m).classify(tests), tests, bounds))
+    pool = lambda rs: combine(rs) if len(rs) > 1 else rs[0]
+    bound = pool(bound_reports)
+    pooled = {m: pool(r) for m, r in reports.items()}
+    if args.json:
+        def keys(r):
+            return {t: {k: r["per_type"][t][k] for k in ("range_bound_cm", "azimuth_bound_deg", "range_mae_cm",
+                                                          "azimuth_mae_deg", "range_ratio", "azimuth_ratio")}
+                    for t in TARGET_TYPES} | {k: r[k] for k in ("range_bound_cm", "azimuth_bound_deg", "range_mae_cm",
+                                                                 "azimuth_mae_deg", "range_ratio", "azimuth_ratio",
+                                                                 "accuracy")}
+        out = {"protocol": args.protocol, "seeds": seeds, "nuisances": tests.meta["nuisances"],
+               "bound": {t: {k: bound["per_type"][t][k] for k in ("range_bound_cm", "azimuth_bound_deg")}
+                         for t in TARGET_TYPES} | {"range_bound_cm": bound["range_bound_cm"],
+                                                   "azimuth_bound_deg": bound["azimuth_bound_deg"]},
+               "methods": {m: keys(r) for m, r in pooled.items()}}
+        print(json.dumps(public(out), indent=2, allow_nan=False))
+        return 0
+    src = f"seeds {seeds[0]}-{seeds[-1]} pooled" if len(seeds) > 1 else f"seed {seeds[0]}"
+    print(f"{args.protocol}, {bound['n']} scans ({src}): the Cramer-Rao bound of range and azimuth, as the mean "
+          f"absolute error of an efficient unbiased estimator (sqrt(2/pi) sigma), beside each method's mean "
+          f"absolute error (its ratio to the bound over the same scans)")
+    nz = ", ".join(f"{k} {v:g}" for k, v in tests.meta["nuisances"].items() if v not in (0, 0.0, 1.0)) or "none"
+    print(f"nuisances: {nz}")
+    print(f"{'type':<10}{'':<11}{'range cm':>10}{'x bound':>9}{'azim deg':>10}{'x bound':>9}{'correct %':>11}")
+    for t in [*TARGET_TYPES, None]:
+        b = bound["per_type"][t] if t else bound
+        print(f"{(t or 'overall'):<10}{'bound':<11}{b['range_bound_cm']:>10.4f}{'':>9}{b['azimuth_bound_deg']:>10.4f}")
+        for m, r in pooled.items():
+            p = r["per_type"][t] if t else r
+            acc = p["correct_rate"] if t else p["accuracy"]
+            print(f"{'':<10}{m:<11}{p['range_mae_cm']:>10.3f}{p['range_ratio']:>9.1f}{p['azimuth_mae_deg']:>10.3f}"
+                  f"{p['azimuth_ratio']:>9.1f}{100 * acc:>11.1f}")
+    return 0
+
+
+def _exact(kind, range_m, azimuth_rad):
+    """A detection that is the truth (for the bound's own report)."""
+    from .detection import Detection
+
+    return Detection(str(kind), float(range_m), float(azimuth_rad))
 
 
 def _config_path(text: str) -> Path:
@@ -521,6 +628,41 @@ def _cmd_export(args) -> int:
     return 0
 
 
+def _cmd_merge(args) -> int:
+    import math
+
+    from . import export
+    from .merge import AlignmentError, check_map, merge
+
+    if len(args.maps) < 2:
+        raise ConfigErrorForCli("merge: give two maps or more")
+    maps, names = [], []
+    for text in args.maps:
+        path = Path(text)
+        if path.is_dir():
+            if not (path / "map.json").exists():
+                raise ConfigErrorForCli(f"{path}: a folder without a map.json")
+            path = path / "map.json"
+        landmarks = export.read_json(path)
+        check_map(landmarks, str(path))
+        maps.append(landmarks)
+        names.append(str(path))
+    try:
+        merged, reports = merge(maps, names)
+    except AlignmentError as exc:
+        raise ConfigErrorForCli(f"merge: {exc}") from None
+    print(f"{names[0]}: {len(maps[0])} landmarks, the merged map's frame")
+    for r in reports:
+        a, f = r.alignment, r.fusion
+        sd = [math.sqrt(max(float(v), 0.0)) for v in a.covariance.diagonal()]
+        print(f"{r.name}: at x {a.pose[0]:+.3f} m, y {a.pose[1]:+.3f} m, heading {math.degrees(a.pose[2]):+.2f} deg "
+              f"(sd {sd[0] * 100:.2f} cm, {sd[1] * 100:.2f} cm, {math.degrees(sd[2]):.3f} deg) from {a.inliers} "
+              f"shared landmarks; {f.matched} matched, {f.new} new, {f.left_out} left out, {f.cleaned} cleaned")
+    out = export.write_json(Path(args.output), export.to_json(merged))
+    print(f"merge: {len(merged)} landmarks to {out}")
+    return 0
+
+
 class ConfigErrorForCli(Exception):
     """A bad combination of command-line options."""
 
@@ -544,8 +686,9 @@ def main(argv: list[str] | None = None) -> int:
         previous = signal.signal(signal.SIGTERM, _terminated)
     try:
         return {"simulate": _cmd_simulate, "ranges": _cmd_ranges, "figures": _cmd_figures,
-                "classify": _cmd_classify, "evaluate": _cmd_evaluate, "run": _cmd_run, "replay": _cmd_replay,
-                "export": _cmd_export, "emulate": rigtools.run_emulate,
+                "classify": _cmd_classify, "evaluate": _cmd_evaluate, "limits": _cmd_limits,
+                "run": _cmd_run, "replay": _cmd_replay,
+                "export": _cmd_export, "merge": _cmd_merge, "emulate": rigtools.run_emulate,
                 "calibrate": rigtools.run_calibrate}[args.command](args)
     except (ConfigError, DatasetError, ConfigErrorForCli, LogError, RigError, rigtools.ToolError) as exc:
         print(f"irmap: error: {exc}", file=sys.stderr)

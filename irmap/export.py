@@ -205,9 +205,20 @@ def read_json(path: str | Path) -> list[LandmarkEstimate]:
 
     path = Path(path)
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise DatasetError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise DatasetError(f"{path}: not JSON ({type(exc).__name__}: {str(exc)[:80]})") from None
+    return parse_json(text, str(path))
+
+
+def parse_json(text: str, path: str) -> list[LandmarkEstimate]:
+    """Landmarks from the text of a landmark JSON; ``path`` names it in messages."""
+    from .dataset import DatasetError
+
+    try:
+        doc = json.loads(text)
     except (ValueError, RecursionError) as exc:       # not JSON, not UTF-8, nested beyond reason
         raise DatasetError(f"{path}: not JSON ({type(exc).__name__}: {str(exc)[:80] or 'nested too deep'})") from None
     if not isinstance(doc, dict) or doc.get("format") != "irmap-feature-map":
@@ -221,6 +232,8 @@ def read_json(path: str | Path) -> list[LandmarkEstimate]:
     for i, item in enumerate(items):
         try:
             kind = item["type"]
+            if kind not in ("plane", "corner", "edge", "cylinder"):
+                raise ValueError(f"unknown type {kind!r}")
             if kind == "plane":
                 mean = np.array([item["line"]["rho_m"], item["line"]["phi_rad"]], float)
                 ends = np.asarray(item["endpoints_m"], float)
@@ -232,8 +245,6 @@ def read_json(path: str | Path) -> list[LandmarkEstimate]:
                 extent = None
             cov = np.asarray(item["covariance"], float).reshape(2, 2)
             radius = float(item.get("radius_m", 0.0))
-            if kind not in ("plane", "corner", "edge", "cylinder"):
-                raise ValueError(f"unknown type {kind!r}")
             ident, seen = item["id"], item.get("sightings", 0)
             if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2 ** 63 for v in (ident, seen)):
                 raise ValueError("id and sightings must be non-negative integers")
