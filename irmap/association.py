@@ -37,16 +37,19 @@ def gate_value(probability: float | None = None, chi2_value: float | None = None
     return float(chi2.ppf(probability, dof))
 
 
-def assign(d2: np.ndarray, gate: float, new_gate: float) -> tuple[list[int | None], list[str]]:
+def assign(d2: np.ndarray, gate: float, new_gate: float, log_det: np.ndarray | None = None
+           ) -> tuple[list[int | None], list[str]]:
     """Joint assignment of one scan's detections to landmarks.
 
     d2 : (n_detections, n_landmarks) squared Mahalanobis distances, ``inf`` where a pair is
-    incompatible. Returns, per detection, the landmark's column (or None) and what it is:
+    incompatible; log_det : the same shape, ln |S| of each pair's innovation covariance (None:
+    all alike). Returns, per detection, the landmark's column (or None) and what it is:
     ``"matched"``, ``"new"`` (outside every landmark's ``new_gate``) or ``"unused"``.
 
-    The assignment minimises the sum of the matched pairs' distances, a detection left
-    unmatched costing ``gate``; only pairs inside ``gate`` can be matched, and each landmark
-    takes at most one detection.
+    Only pairs inside ``gate`` can be matched, each landmark takes at most one detection, and
+    as many detections are matched as can be; among such assignments the one of the least sum
+    of d2 + ln |S| is taken, the pairs' negative log-likelihoods: by d2 alone, a broad new
+    landmark would win the sightings of a settled one beside it.
     """
     d2 = np.asarray(d2, dtype=float)
     n, m = d2.shape
@@ -56,12 +59,16 @@ def assign(d2: np.ndarray, gate: float, new_gate: float) -> tuple[list[int | Non
         rows_any = np.nonzero(inside.any(axis=1))[0]
         if rows_any.size:
             sub = d2[rows_any]
-            big = gate * 1e3 + 1.0
-            cost = np.hstack([np.where(sub <= gate, sub, big), np.full((len(rows_any), len(rows_any)), big)])
-            cost[:, m:][np.diag_indices(len(rows_any))] = gate
+            nll = sub if log_det is None else sub + np.asarray(log_det, dtype=float)[rows_any]
+            ok = sub <= gate
+            spread = float(np.ptp(nll[ok])) if ok.any() else 0.0
+            unmatched = spread + gate + 1.0                    # dearer than any gated pair
+            cost = np.hstack([np.where(ok, nll - nll[ok].min(), 10 * unmatched),
+                              np.full((len(rows_any), len(rows_any)), 10 * unmatched)])
+            cost[:, m:][np.diag_indices(len(rows_any))] = unmatched
             r, c = linear_sum_assignment(cost)
             for i, j in zip(r, c):
-                if j < m and sub[i, j] <= gate:
+                if j < m and ok[i, j]:
                     cols[int(rows_any[i])] = int(j)
     nearest = d2.min(axis=1) if m else np.full(n, np.inf)
     kinds = ["matched" if c is not None else ("unused" if nearest[i] <= new_gate else "new")

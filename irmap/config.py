@@ -114,10 +114,12 @@ class SessionConfig:
     gate_probability: float
     new_probability: float
     rig: dict | None
-    prune_after: int | None = 10
+    prune_after: int | None = None
+    forget_after: int = 100
     gate_chi2: float | None = None
     new_chi2: float | None = None
     cleaning: Cleaning = Cleaning()
+    saved_map: tuple = ()            # mapping.map (localize) or mapping.prior_map (slam): its landmarks
 
     def simulated_rig(self, seed: int | None = None) -> SimulatedRig:
         """The simulated robot at the start pose, its noise seeded by ``seed`` (the config's
@@ -150,6 +152,43 @@ def apply_overrides(raw: dict, overrides: list[str] | None, where: str) -> dict:
                 raise ConfigError(f"--set {key}: {p} is not a section in {where}")
             node = node.setdefault(p, {})
         node[parts[-1]] = parse_yaml(value, f"--set {key}")
+    return out
+
+
+def _saved_map(m: Section, mode: str, base: Path, files: dict | None, texts: dict, files_where: str) -> tuple:
+    """The landmarks of ``mapping.map`` (localize: the map to localise in; required) or
+    ``mapping.prior_map`` (slam: the map to start from), a ``map.json``, a relative path looked
+    for beside the config, then in the working directory. Its text goes into ``texts["map"]``, so a replayed log reads it from there."""
+    from .dataset import DatasetError
+    from .export import parse_json
+
+    key = "map" if mode == "localize" else "prior_map"
+    other = "prior_map" if mode == "localize" else "map"
+    if m.has(other):
+        raise m.error(other, f"is for mapping.mode {'slam' if other == 'prior_map' else 'localize'}, "
+                             f"not {mode}" + (f" (use mapping.{key})" if mode != "known" else ""))
+    if mode == "known" or (not m.has(key) and mode == "slam"):
+        return ()
+    if files is not None:                      # a replayed log: the map it was made with
+        text, where = files.get("map"), f"{files_where}files.map"
+        if not isinstance(text, str):
+            raise m.error(key, "the log holds no map text (files.map)")
+    else:
+        name = m.raw(key)
+        if not isinstance(name, str) or not name:
+            raise m.error(key, f"expected the path of a map.json, got {name!r}")
+        path = Path(name)
+        if not path.is_absolute():            # beside the config, else from the working directory
+            path = base / name if (base / name).exists() or not Path(name).exists() else Path(name)
+        text, where = read_text(path), str(path)
+    texts["map"] = text
+    m.raw(key, None)
+    try:
+        out = tuple(parse_json(text, where))
+    except DatasetError as exc:
+        raise ConfigError(str(exc)) from None
+    if not out:
+        raise m.error(key, f"{where}: the map is empty")
     return out
 
 
@@ -256,11 +295,13 @@ def session_config(data: dict, where: str, base: Path, files: dict | None = None
     ref.done()
     detector = _detector_settings(root.section("detector", None))
     m = root.section("mapping")
-    mode = m.choice("mode", ("slam", "known"))
+    mode = m.choice("mode", ("slam", "known", "localize"))
+    saved_map = _saved_map(m, mode, base, files, texts, files_where)
     confirm = m.integer("confirm_after", minimum=1)
     gate = m.number("gate_probability", minimum=0.5, maximum=0.999999)
     new = m.number("new_probability", minimum=gate, maximum=0.99999999)
-    prune = None if m.has("prune_after") and m.raw("prune_after") is None else m.integer("prune_after", 10, minimum=1)
+    prune = m.integer("prune_after", minimum=1) if m.has("prune_after") and m.raw("prune_after") is not None else None
+    forget = m.integer("forget_after", 100, minimum=1)
     gate_chi2 = m.number("gate_chi2", minimum=1e-6, maximum=1e6) if m.has("gate_chi2") else None
     new_chi2 = m.number("new_chi2", minimum=1e-6, maximum=1e6) if m.has("new_chi2") else None
     if gate_chi2 is not None and new_chi2 is not None and new_chi2 < gate_chi2:
@@ -288,7 +329,8 @@ def session_config(data: dict, where: str, base: Path, files: dict | None = None
     root.done()
     cfg = SessionConfig(where, raw, texts, seed, world, truth, sensor, targets, protocol, start, radius, offset,
                         n_sensors, waypoints, step, scan, odometry, ref_seed, window, tuple(variants), tuple(datasets),
-                        sigma_scale, detector, mode, confirm, gate, new, rig, prune, gate_chi2, new_chi2, cleaning)
+                        sigma_scale, detector, mode, confirm, gate, new, rig, prune, forget, gate_chi2, new_chi2,
+                        cleaning, saved_map)
     if world is not None and waypoints.size:
         _check_trajectory(cfg, root)
     return cfg

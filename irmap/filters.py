@@ -190,6 +190,25 @@ class JointFilter:
             f.x[s + angle, 0] = wrap(f.x[s + angle, 0])
 
 
+    def update_pose(self, pose_row: int, z: np.ndarray, h: np.ndarray, hx: np.ndarray, r: np.ndarray) -> None:
+        """Correct with a sighting z (2,) of a landmark that is not in the state (a saved
+        map's, held fixed): prediction h (2,), dz/dpose hx (2, 3), and r the sighting's
+        covariance with the landmark's own uncertainty added (dz/dmean C dz/dmean^T)."""
+        n, p = self.n, pose_row
+        factored_update(self.ekf.x[:n], self.ekf.P[:n, :n], z.reshape(2, 1), hx, h.reshape(2, 1), r,
+                        np.arange(p, p + 3))
+        self.ekf.x[p + 2, 0] = wrap(self.ekf.x[p + 2, 0])
+
+    def set_pose(self, pose_row: int, pose, covariance) -> None:
+        """Put a pose block at ``pose`` with ``covariance``, uncorrelated with the rest (a
+        robot relocalised: what the state said of its pose is dropped)."""
+        p = slice(pose_row, pose_row + 3)
+        self.ekf.x[p, 0] = pose
+        self.ekf.P[p, :] = 0.0
+        self.ekf.P[:, p] = 0.0
+        self.ekf.P[p, p] = covariance
+
+
 class LandmarkFilters:
     """Independent 2 x 2 landmark filters, addressed by slot; freed slots are reused."""
 

@@ -111,6 +111,13 @@ class LandmarkModel:
     def canonical(self, mean, covariance=None):
         return np.asarray(mean, dtype=float).copy(), None if covariance is None else np.asarray(covariance, float)
 
+    def transform(self, mean, covariance, pose):
+        """The landmark (mean (2,), covariance (2, 2)) of a frame B given in frame A, where
+        ``pose`` (3,) is B's origin and heading in A: a point p_A = R p_B + t."""
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        rot = np.array([[c, -s], [s, c]])
+        return rot @ np.asarray(mean, dtype=float) + np.asarray(pose[:2], dtype=float), rot @ covariance @ rot.T
+
     def difference(self, a, b) -> np.ndarray:
         return np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
 
@@ -189,6 +196,15 @@ class WallModel(LandmarkModel):
         normal = np.where(ahead >= 0, means[:, 1], facing) - pose[2]
         return np.stack([np.abs(ahead), wrap(normal)], axis=1), hx, hl
 
+    def transform(self, mean, covariance, pose):
+        """A line of frame B in frame A (B's pose in A is ``pose``): phi_A = phi_B + theta,
+        rho_A = rho_B + n_A . t, canonical (rho >= 0), the covariance carried by the Jacobian."""
+        phi = float(mean[1]) + float(pose[2])
+        n, dn = np.array([math.cos(phi), math.sin(phi)]), np.array([-math.sin(phi), math.cos(phi)])
+        t = np.asarray(pose[:2], dtype=float)
+        j = np.array([[1.0, float(dn @ t)], [0.0, 1.0]])
+        return self.canonical(np.array([float(mean[0]) + float(n @ t), phi]), j @ covariance @ j.T)
+
     def canonical(self, mean, covariance=None):
         rho, phi = float(mean[0]), wrap(float(mean[1]))
         cov = None if covariance is None else np.asarray(covariance, dtype=float)
@@ -197,11 +213,14 @@ class WallModel(LandmarkModel):
         return np.array([rho, phi]), cov
 
     def difference(self, a, b) -> np.ndarray:
-        """a - b, with a written the way b is (the same line, either way round, is 0 apart)."""
-        rho, phi = float(a[0]), float(a[1])
-        if abs(wrap(phi - b[1])) > math.pi / 2:
-            rho, phi, _ = mm.flip_line(rho, phi)
-        return np.array([rho - b[0], wrap(phi - b[1])])
+        """a - b, with a written the way b is (the same line, either way round, is 0 apart).
+        a (..., 2) and b (..., 2) broadcast: many lines at once."""
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        rho, phi = a[..., 0], a[..., 1]
+        flip = np.abs(wrap(phi - b[..., 1])) > math.pi / 2
+        f_rho, f_phi, _ = mm.flip_line(rho, phi)
+        rho, phi = np.where(flip, f_rho, rho), np.where(flip, f_phi, phi)
+        return np.stack([rho - b[..., 0], wrap(phi - b[..., 1])], axis=-1)
 
     def aligned(self, a, cov, b):
         """Line a (2,) and its covariance (2, 2), written the way line b is."""

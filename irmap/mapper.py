@@ -22,10 +22,14 @@ a clone of the pose it was made from (a 3-row block of the joint state, shared b
 sighting of that scan and dropped when none needs it). On confirmation a landmark joins the
 joint state from its first sighting and its clone, and its other sightings are fused against
 theirs: the joint filter ends as if the landmark had been in it from the start, without
-having carried it. A tentative landmark seen once and not again within ``prune_after`` scans
-is dropped (one sighting is what an outlier or a phantom makes); one seen twice or more is
-kept until it is confirmed, however much later: a feature seen twice at a session's start and
-once more at its end closes the loop.
+having carried it. A tentative landmark seen once and not again within ``forget_after`` scans
+lets its sighting's clone go (one sighting is what an outlier or a phantom makes, and the
+joint state must not grow with them); one seen twice or more keeps everything until it is
+confirmed, however much later: a feature seen twice at a session's start and once more at
+its end closes the loop. With ``prune_after`` set, a tentative landmark not confirmed within
+that many scans of its first sighting is dropped: a source with outliers sets it (two
+outliers and a third make a phantom, given time). An IR room sees a pillar face from afar
+once every 20-40 scans, so the rooms do not set it.
 
 Any source will do: here a range-bearing sensor that sees a generic point from a robot
 driving 10 cm at a time (SLAM; odometry with its covariance, detections with theirs):
@@ -95,6 +99,9 @@ class _Landmark:
     loose: int | None = None       # otherwise: its slot in the independent filters
     extent: _Feet = field(default_factory=_Feet)
     log_posterior: np.ndarray | None = None
+    fixed: bool = False            # a saved map's landmark held fixed (localisation)
+    saved: bool = False            # from a saved map
+    misses: int = 0                # saved cylinders: scans in a row that should have seen it and did not
     sights: list = field(default_factory=list)    # SLAM, tentative: (clone key, z (2,), r (2, 2))
 
 
@@ -110,7 +117,9 @@ class Mapper:
 
     Parameters
     ----------
-    mode : "slam" or "known"
+    mode : "slam", "known" or "localize" (the pose tracked in the fixed map of ``landmarks``,
+        relocalised from the last ``relocalise_scans`` scans when ``lost_after`` scans in a
+        row match none of their detections)
     pose : (3,) robot 0's initial pose (x_m, y_m, theta_rad); pose_covariance : (3, 3)
     offset_m : the turntable's axis in the robot frame (forward, left), the same for every robot
     cylinder_radius_m : radius of cylinder landmarks (a detection may give its own)
@@ -118,20 +127,34 @@ class Mapper:
         (2 dof; the value wins when both are given)
     new_probability, new_chi2 : a detection starts a landmark only outside this wider gate
     confirm_after : sightings that confirm a landmark
-    prune_after : scans after its only sighting by which a tentative landmark must be seen
-        again, else it is dropped (None: never)
+    prune_after : scans after its first sighting by which a tentative landmark must be
+        confirmed, else it is dropped (None, the default: never; a source with outliers sets it)
+    forget_after : scans after which a tentative landmark seen once lets its sighting's pose
+        clone go: its sighting still gates, but no longer counts in the joint state
     cleaning : the distances of map cleaning (:class:`irmap.cleaning.Cleaning`)
     motion_noise : the error model of moves given without a covariance (:class:`irmap.motion.MotionNoise`)
+    landmarks : a saved map (:class:`LandmarkEstimate`, e.g. from :func:`irmap.export.read_json`):
+        in SLAM, the prior the session starts from (its landmarks confirmed, in the joint state
+        with their covariances, refined and added to); in localize mode, the fixed map
+    reach_m, gone_after : a saved map's cylinder that ``gone_after`` scans in a row should have
+        seen (predicted nearer than ``reach_m["cylinder"]``, with no mapped wall or other
+        cylinder in between) and did not is gone: it is dropped (the room has changed). Other
+        types are seen from some sides only, so their absence says nothing. No ``reach_m``:
+        nothing is dropped.
     """
 
     def __init__(self, mode: str = "slam", pose=(0.0, 0.0, 0.0), pose_covariance=None,
                  offset_m=(0.0, 0.0), cylinder_radius_m: float = 0.048, gate_probability: float = 0.99,
                  new_probability: float = 0.9999, confirm_after: int = 3, gate_chi2: float | None = None,
-                 new_chi2: float | None = None, prune_after: int | None = 10,
+                 new_chi2: float | None = None, prune_after: int | None = None, forget_after: int = 100,
                  cleaning: Cleaning = Cleaning(), motion_noise: MotionNoise | None = None,
-                 dense_update_max_states: int = 63):
-        if mode not in ("slam", "known"):
-            raise ValueError(f"mode must be slam or known, got {mode!r}")
+                 dense_update_max_states: int = 63, landmarks: list[LandmarkEstimate] | None = None,
+                 relocalise_scans: int = 5, lost_after: int = 2, relocalise_min_inliers: int = 4,
+                 reach_m: dict | None = None, gone_after: int = 4):
+        if mode not in ("slam", "known", "localize"):
+            raise ValueError(f"mode must be slam, known or localize, got {mode!r}")
+        if mode == "localize" and not landmarks:
+            raise ValueError("localize mode needs a saved map (landmarks)")
         self.mode = mode
         self.offset_m = tuple(float(v) for v in offset_m)
         self.radius_m = float(cylinder_radius_m)
@@ -146,6 +169,9 @@ class Mapper:
         if prune_after is not None and int(prune_after) < 1:
             raise ValueError(f"prune_after must be at least 1 (or None), got {prune_after!r}")
         self.prune_after = None if prune_after is None else int(prune_after)
+        if int(forget_after) < 1:
+            raise ValueError(f"forget_after must be at least 1, got {forget_after!r}")
+        self.forget_after = int(forget_after)
         self.cleaning = cleaning
         self.motion_noise = motion_noise
         self.landmarks: list[_Landmark] = []       # the live ones, in the order they were made
@@ -159,9 +185,23 @@ class Mapper:
         self._next_id = 0
         self._scan = 0
         self._loose = LandmarkFilters()
-        self._joint = JointFilter(dense_max=dense_update_max_states) if mode == "slam" else None
+        self._joint = JointFilter(dense_max=dense_update_max_states) if mode != "known" else None
         self._robots: list[_Robot] = []
+        # localisation: the last scans (odometry pose, detections) and how it went
+        self.relocalise_scans, self.lost_after = int(relocalise_scans), int(lost_after)
+        self.relocalise_min_inliers = int(relocalise_min_inliers)
+        self.status = "tracking"
+        self.relocalisations: list[tuple[int, np.ndarray, int]] = []
+        self.lost_scans = 0
+        self._misses = 0
+        self._recent: list[tuple[np.ndarray, list[Observation]]] = []
+        self._odometry: list[np.ndarray] = []
+        self.reach_m = dict(reach_m or {})
+        self.gone_after = int(gone_after)
+        self.gone: list[int] = []
         self.add_robot(pose, pose_covariance)
+        for lm in landmarks or ():
+            self._add_saved(lm)
 
     # -- robots and their poses ---------------------------------------------------------------
     def add_robot(self, pose, covariance=None) -> int:
@@ -176,6 +216,7 @@ class Mapper:
         if self._joint is not None:
             robot.row = self._joint.add_pose(pose, cov)
         self._robots.append(robot)
+        self._odometry.append(np.zeros(3))
         return len(self._robots) - 1
 
     @property
@@ -230,6 +271,7 @@ class Mapper:
                 raise ValueError("move() without a covariance needs the mapper's motion_noise")
             covariance = self.motion_noise.covariance(u, dt_s)
         self._joint.move(self._robot(robot).row, u, covariance)
+        self._odometry[robot] = compose(self._odometry[robot], u)
 
     def drive(self, v_m_s: float, omega_rad_s: float, dt_s: float, covariance=None, robot: int = 0) -> None:
         """SLAM: a drive at forward speed v and turn rate omega for dt (an arc), with the
@@ -263,7 +305,10 @@ class Mapper:
             good.append(i)
         if good:
             obs = [observations[i] for i in good]
-            for i, lm_id in zip(good, self._fuse(obs, robot)):
+            ids = self._fuse(obs, robot)
+            if self.mode == "localize" and self._lost(obs, ids, robot):
+                ids = self._fuse(obs, robot)                 # relocalised: this scan again
+            for i, lm_id in zip(good, ids):
                 out[i] = lm_id
         self._scan += 1
         self._prune()
@@ -274,8 +319,8 @@ class Mapper:
         r = np.array([np.asarray(o.covariance, dtype=float) for o in obs])
         lms = self.landmarks
         pred = self._predicted(lms, robot) if lms else None
-        d2 = self._distances(z, r, obs, pred) if lms else np.zeros((len(obs), 0))
-        cols, kinds = assign(d2, self.gate, self.new_gate)
+        d2, log_det = self._distances(z, r, obs, pred, with_log_det=True) if lms else (np.zeros((len(obs), 0)), None)
+        cols, kinds = assign(d2, self.gate, self.new_gate, log_det)
         ids: list[int | None] = [None] * len(obs)
         loose = []
         for i, (c, kind) in enumerate(zip(cols, kinds)):
@@ -287,7 +332,9 @@ class Mapper:
             if obs[i].posterior is not None and lm.log_posterior is not None:
                 lm.log_posterior += np.log(np.clip(np.asarray(obs[i].posterior, float), 1e-12, 1.0))
             ids[i] = lm.id
-            if lm.joint is not None:
+            if lm.fixed:
+                self._fixed_update(lm, z[i], r[i], robot)
+            elif lm.joint is not None:
                 self._joint.update(self._robot(robot).row, lm.joint, z[i], self._predictor(lm), lm.model.angle, r[i])
                 self._foot(lm, z[i], robot)
             elif self._joint is not None and lm.sightings >= self.confirm_after:
@@ -303,12 +350,158 @@ class Mapper:
             for i in loose:
                 self._sighted(lms[cols[i]], z[i], r[i], robot)
                 self._foot(lms[cols[i]], z[i], robot)
+        if "cylinder" in self.reach_m and pred is not None:
+            self._absent(lms, pred[0], set(c for c in cols if c is not None), robot)
         for i, kind in enumerate(kinds):
-            if kind == "new":
+            if kind == "new" and self.mode != "localize":
                 ids[i] = self._add(obs[i], z[i], r[i], robot)
-            elif kind == "unused":
+            elif kind != "matched":
                 self.unused += 1
         return ids
+
+    # -- saved maps ---------------------------------------------------------------------------
+    def _add_saved(self, saved: LandmarkEstimate) -> None:
+        """A saved map's landmark: fixed (localize) or a confirmed landmark of the joint state,
+        uncorrelated with the rest (SLAM; a map file holds no correlations)."""
+        if saved.type not in LANDMARK_TYPES:
+            raise ValueError(f"saved landmark {saved.id}: unknown type {saved.type!r}")
+        m = model(saved.type)
+        mean, cov = m.canonical(np.asarray(saved.mean, float), np.asarray(saved.covariance, float))
+        if any(other.id == saved.id for other in self.landmarks):
+            raise ValueError(f"saved landmark id {saved.id} twice")
+        lm = _Landmark(int(saved.id), saved.type, m, self._scan,            # the map's own ids kept
+                       radius_m=(saved.radius_m or self.radius_m) if saved.type == "cylinder" else 0.0,
+                       sightings=max(int(saved.sightings), self.confirm_after))
+        self._next_id = max(self._next_id, lm.id + 1)
+        if saved.type_posterior is not None:
+            lm.log_posterior = np.log(np.clip(np.asarray(saved.type_posterior, float), 1e-12, 1.0))
+        if m.angle is not None and saved.extent_m is not None:
+            for along in saved.extent_m:
+                lm.extent.append(float(along))
+        lm.saved = True
+        if self.mode == "localize":
+            lm.fixed = True
+            lm.loose = self._loose.add(mean, cov)
+        elif self._joint is not None:
+            lm.joint = self._joint.add_landmark(mean, cov, np.zeros((2, self._joint.n)))
+        else:
+            lm.loose = self._loose.add(mean, cov)
+        self.landmarks.append(lm)
+
+    def _absent(self, lms: list[_Landmark], zhat: np.ndarray, matched: set, robot: int) -> None:
+        """Saved cylinders this scan should have seen and did not: their misses grow, and one
+        missed ``gone_after`` scans in a row is dropped (see the class's parameters)."""
+        reach = float(self.reach_m["cylinder"])
+        walls = [e for e in self.landmark_estimates() if e.type == "plane" and e.confirmed and e.extent_m]
+        s = compose(self.pose_of(robot), (*self.offset_m, 0.0))[:2]
+        gone = []
+        for j, lm in enumerate(lms):
+            if not lm.saved or lm.type != "cylinder":
+                continue
+            if j in matched:
+                lm.misses = 0
+                continue
+            if zhat[j, 0] > reach or self._hidden(s, self._block(lm)[0], lm, walls, lms):
+                continue
+            lm.misses += 1
+            if lm.misses >= self.gone_after:
+                gone.append(lm)
+        for lm in gone:
+            self._drop(lm)
+            self.gone.append(lm.id)
+
+    def _hidden(self, s, p, lm: _Landmark, walls: list[LandmarkEstimate], lms: list[_Landmark]) -> bool:
+        """Whether a mapped wall or another cylinder stands between s (2,) and p (2,)."""
+        d = p - s
+        for w in walls:
+            a, b = _wall_ends(w)
+            if _crosses(s, p, a, b):
+                return True
+        for other in lms:
+            if other is lm or other.type != "cylinder":
+                continue
+            c = self._block(other)[0]
+            t = float(np.clip((c - s) @ d / (d @ d), 0.0, 1.0))
+            if t < 1.0 and np.hypot(*(s + t * d - c)) < other.radius_m:
+                return True
+        return False
+
+    def _drop(self, lm: _Landmark) -> None:
+        """Remove a landmark from the map and the filters (from the joint state, its block
+        marginalised out)."""
+        if lm.joint is not None:
+            self._remove_rows(lm.joint, 2)
+            lm.joint = None
+        elif lm.loose is not None:
+            self._loose.remove(lm.loose)
+        if lm.sights:
+            self._release(lm)
+        self.landmarks = [other for other in self.landmarks if other is not lm]
+
+    def _remove_rows(self, row: int, k: int) -> None:
+        """Drop k rows of the joint state at ``row``; every block after it moves up."""
+        self._joint.remove(row, k)
+        for other in self.landmarks:
+            if other.joint is not None and other.joint > row:
+                other.joint -= k
+        for rb in self._robots:
+            if rb.row > row:
+                rb.row -= k
+        for key, v in self._clones.items():
+            if v > row:
+                self._clones[key] = v - k
+
+    def _fixed_update(self, lm: _Landmark, z, r, robot: int) -> None:
+        """Localisation: a sighting of a fixed landmark corrects the pose only."""
+        pose = self.pose_of(robot)
+        mean, cov = self._loose.block(lm.loose)
+        h = lm.model.predict(pose, mean, self.offset_m, lm.radius_m)
+        hx, hl = lm.model.jacobians(pose, mean, self.offset_m, lm.radius_m)
+        self._joint.update_pose(self._robot(robot).row, np.asarray(z, float), h, hx, r + hl @ cov @ hl.T)
+
+    def _lost(self, obs: list[Observation], ids: list[int | None], robot: int) -> bool:
+        """Localisation: keep the scan, and check the pose against the map (see
+        :meth:`_relocalise`). After ``lost_after`` scans in a row whose two or more detections
+        matched nothing the robot is lost; while lost, and at every scan once
+        ``relocalise_scans`` are kept, the map is searched for its pose from the last scans
+        (:func:`irmap.localization.global_pose`). Returns whether it was relocalised."""
+        self._recent = (self._recent + [(self._odometry[robot].copy(), obs)])[-self.relocalise_scans:]
+        matched = sum(i is not None for i in ids)
+        self._misses = self._misses + 1 if len(obs) >= 2 and matched == 0 else 0
+        if self._misses >= self.lost_after:
+            self.status = "lost"
+        if self.status == "lost":
+            self.lost_scans += 1
+        elif len(self._recent) < self.relocalise_scans:
+            return False
+        return self._relocalise(robot)
+
+    def _relocalise(self, robot: int) -> bool:
+        """Search the map for the pose that explains the kept scans. Taken when it explains
+        at least ``relocalise_min_inliers`` of their detections, two more than any other pose
+        and (unless lost) two more than the pose tracked, from which it is at least 20 cm or
+        10 deg away: a kidnapped robot's filter may go on fitting a wrong pose to the few
+        features it sees, so being lost is not waited for."""
+        from irmap_robot.geometry import between
+
+        from .localization import global_pose, pose_inliers
+
+        now = self._odometry[robot]
+        scans = [(between(now, odo), o) for odo, o in self._recent]
+        saved = [e for e in self.landmark_estimates() if e.confirmed]
+        cand = global_pose(scans, saved, self.offset_m, self.radius_m)
+        if cand is None or cand.inliers < self.relocalise_min_inliers or cand.inliers < cand.runner_up + 2:
+            return False
+        here = self.pose_of(robot)
+        if self.status != "lost":
+            moved = math.hypot(*(cand.pose[:2] - here[:2])) > 0.2 or abs(wrap(cand.pose[2] - here[2])) > math.radians(10.0)
+            if not moved or cand.inliers < pose_inliers(here, scans, saved, self.offset_m, self.radius_m) + 2:
+                return False
+        self._joint.set_pose(self._robot(robot).row, cand.pose,
+                             np.diag([0.03 ** 2, 0.03 ** 2, math.radians(2.0) ** 2]))
+        self.relocalisations.append((self._scan, cand.pose.copy(), cand.inliers))
+        self.status, self._misses = "tracking", 0
+        return True
 
     def _predictor(self, lm: _Landmark):
         o, rad, m = self.offset_m, lm.radius_m, lm.model
@@ -351,21 +544,23 @@ class Mapper:
             zhat[js], hpht[js], hls[js], hxs[js] = zh, s, hl, hx
         return zhat, hpht, hls, hxs
 
-    def _distances(self, z: np.ndarray, r: np.ndarray, obs: list[Observation], predicted) -> np.ndarray:
+    def _distances(self, z: np.ndarray, r: np.ndarray, obs: list[Observation], predicted, with_log_det=False):
         """Squared Mahalanobis distances (n_obs, n_landmarks), inf for incompatible types;
-        ``predicted``: :meth:`_predicted` of the landmarks."""
+        ``predicted``: :meth:`_predicted` of the landmarks. With ``with_log_det``, also
+        ln |S| of each pair."""
         lms = self.landmarks
         zhat, hpht = predicted[0], predicted[1]
         nu = z[:, None, :] - zhat[None, :, :]                              # (n, k, 2)
         nu[..., 1] = wrap(nu[..., 1])
         S = hpht[None, :, :, :] + r[:, None, :, :]                          # (n, k, 2, 2)
         a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
-        d2 = (d * nu[..., 0] ** 2 - (b + c) * nu[..., 0] * nu[..., 1] + a * nu[..., 1] ** 2) / (a * d - b * c)
+        det = a * d - b * c
+        d2 = (d * nu[..., 0] ** 2 - (b + c) * nu[..., 0] * nu[..., 1] + a * nu[..., 1] ** 2) / det
         types = [lm.type for lm in lms]
         for i, o in enumerate(obs):
             ok = compatible(o.type)
             d2[i, [t not in ok for t in types]] = np.inf
-        return d2
+        return (d2, np.log(det)) if with_log_det else d2
 
     def _loose_update(self, lms: list[_Landmark], z: np.ndarray, r: np.ndarray, robot: int,
                       cols: list[int] | None = None, predicted=None) -> None:
@@ -433,20 +628,12 @@ class Mapper:
     def _release(self, lm: _Landmark) -> None:
         """A landmark's sightings are no longer needed: drop the pose clones no one else needs."""
         for key, _, _ in lm.sights:
+            if key is None:                # a sighting whose clone was let go
+                continue
             self._clone_uses[key] -= 1
             if self._clone_uses[key] == 0:
                 del self._clone_uses[key]
-                row = self._clones.pop(key)
-                self._joint.remove(row, 3)
-                for other in self.landmarks:
-                    if other.joint is not None and other.joint > row:
-                        other.joint -= 3
-                for rb in self._robots:
-                    if rb.row > row:
-                        rb.row -= 3
-                for k, v in self._clones.items():
-                    if v > row:
-                        self._clones[k] = v - 3
+                self._remove_rows(self._clones.pop(key), 3)
         lm.sights = []
 
     def _promote(self, lm: _Landmark, z, r, robot: int) -> None:
@@ -454,8 +641,9 @@ class Mapper:
         clone kept for it, with its full correlation with the state; then its other kept
         sightings against their clones, and the sighting z, r of now (robot's pose)."""
         j = self._joint
-        if lm.sights:
-            key, z0, r0 = lm.sights[0]
+        kept = [sight for sight in lm.sights if sight[0] is not None]     # those with their pose clone
+        if kept:
+            key, z0, r0 = kept[0]
             row0 = self._clones[key]
         else:
             row0, z0, r0 = self._robot(robot).row, z, r
@@ -468,9 +656,9 @@ class Mapper:
             self._loose.remove(lm.loose)
             lm.loose = None
         lm.joint = j.add_landmark(mean, cov, cross)
-        if lm.sights:
+        if kept:
             predict = self._predictor(lm)
-            for key, zk, rk in lm.sights[1:]:
+            for key, zk, rk in kept[1:]:
                 j.update(self._clones[key], lm.joint, zk, predict, lm.model.angle, rk)
             j.update(self._robot(robot).row, lm.joint, np.asarray(z, float), predict, lm.model.angle, r)
         self.max_state_size = max(self.max_state_size, j.n)
@@ -489,17 +677,24 @@ class Mapper:
         lm.extent.append(float(-foot[0] * math.sin(phi) + foot[1] * math.cos(phi)))
 
     def _prune(self) -> None:
-        if self.prune_after is None:
-            return
+        """Tentative landmarks: one seen once lets its sighting's pose clone go after
+        ``forget_after`` scans (the joint state stays small; the landmark is still there to
+        associate with); with ``prune_after`` set, one not confirmed within that many scans of
+        its first sighting is dropped."""
         keep = []
         for lm in self.landmarks:
-            if lm.sightings == 1 < self.confirm_after and self._scan - lm.first_scan >= self.prune_after:
+            once = lm.sightings == 1 < self.confirm_after
+            age = self._scan - lm.first_scan
+            if lm.sightings < self.confirm_after and self.prune_after is not None and age >= self.prune_after:
                 self._loose.remove(lm.loose)
-                if lm.sights:
-                    self._release(lm)
+                self._release(lm)
                 self.pruned += 1
-            else:
-                keep.append(lm)
+                continue
+            if once and age >= self.forget_after and lm.sights and lm.sights[0][0] is not None:
+                z, r = lm.sights[0][1], lm.sights[0][2]
+                self._release(lm)
+                lm.sights = [(None, z, r)]
+            keep.append(lm)
         self.landmarks = keep
 
     # -- the map ------------------------------------------------------------------------------
@@ -524,3 +719,18 @@ class Mapper:
         confirmed landmarks unless ``confirmed_only`` is False."""
         out = clean(self.landmark_estimates(), self.new_gate, self.cleaning)
         return [lm for lm in out if lm.confirmed] if confirmed_only else out
+
+
+def _wall_ends(w: LandmarkEstimate) -> tuple[np.ndarray, np.ndarray]:
+    """A wall's ends (2,), (2,) over its observed extent."""
+    rho, phi = w.mean
+    foot, along = rho * np.array([math.cos(phi), math.sin(phi)]), np.array([-math.sin(phi), math.cos(phi)])
+    return foot + w.extent_m[0] * along, foot + w.extent_m[1] * along
+
+
+def _crosses(p, q, a, b) -> bool:
+    """Whether segments pq and ab cross (touching ends aside)."""
+    def side(u, v, w):
+        return (v[0] - u[0]) * (w[1] - u[1]) - (v[1] - u[1]) * (w[0] - u[0])
+
+    return side(p, q, a) * side(p, q, b) < 0 and side(a, b, p) * side(a, b, q) < 0

@@ -282,10 +282,8 @@ def _scores(hyp, pa, pb, ok_pt, wa, wb, ok_w, inlier_m, inlier_rad, chunk=2000) 
         if len(wa) and len(wb):
             phi = wb[None, :, 1] + h[:, 2:3]
             rho = wb[None, :, 0] + np.cos(phi) * h[:, 0:1] + np.sin(phi) * h[:, 1:2]
-            dphi = wrap(phi[:, :, None] - wa[None, None, :, 1])
-            flip = np.abs(dphi) > math.pi / 2
-            drho = np.where(flip, -rho[:, :, None], rho[:, :, None]) - wa[None, None, :, 0]
-            dphi = np.where(flip, wrap(dphi + math.pi), dphi)
+            d = model("plane").difference(np.stack([rho, phi], axis=-1)[:, :, None, :], wa[None, None, :, :])
+            drho, dphi = d[..., 0], d[..., 1]                  # the same line either way round
             near = (np.abs(drho) <= inlier_m) & (np.abs(dphi) <= inlier_rad) & ok_w[None]
             score += np.minimum(near.any(axis=2).sum(axis=1), near.any(axis=1).sum(axis=1))
         out[lo:lo + chunk] = score

@@ -75,6 +75,14 @@ def summary(steps: list[Step], metrics: dict | None, seconds: float) -> str:
             nees = metrics.get("pose_nees_mean")
             lines.append(f"  final pose error {cm('final_pose_error_cm')}, {deg('final_heading_error_deg')}"
                          + (f"; mean pose NEES {nees:.2f} (3 expected)" if nees is not None else ""))
+        if metrics.get("mean_pose_error_cm") is not None:
+            lines.append(f"  mean pose error over the session {cm('mean_pose_error_cm')}")
+        if "relocalised_at" in metrics:
+            found = metrics["relocalised_at"]
+            lines.append(f"  localisation: relocalised at stop{'s' if len(found) != 1 else ''} "
+                         f"{', '.join(map(str, found))}" if found else "  localisation: never lost")
+            if metrics["lost_at_end"]:
+                lines.append("  localisation: LOST at the end: no pose in the map explains the last scans")
         if metrics.get("surfaces_without_references"):
             lines.append(f"  out of reach for want of references: every feature of "
                          f"{', '.join(metrics['surfaces_without_references'])}")

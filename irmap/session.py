@@ -72,6 +72,7 @@ class Step:
     nees : the pose's normalised estimation error squared when the truth is known, else None
     prior_pose : (3,) the estimate this step's detections were placed with, before its update
         (after the move); None where it is not known
+    localisation : in localize mode, "tracking", "lost" or "relocalised" (this step), else None
     """
 
     index: int
@@ -86,6 +87,7 @@ class Step:
     nis: list[float] = field(default_factory=list)
     nees: float | None = None
     prior_pose: np.ndarray | None = None
+    localisation: str | None = None
 
     def slim(self) -> "Step":
         """This step without its scan and map (``None``): what a session keeps of the steps
@@ -131,7 +133,8 @@ class Session:
                              offset_m=cfg.table_offset_m, cylinder_radius_m=radius,
                              gate_probability=cfg.gate_probability, new_probability=cfg.new_probability,
                              confirm_after=cfg.confirm_after, gate_chi2=cfg.gate_chi2, new_chi2=cfg.new_chi2,
-                             prune_after=cfg.prune_after, cleaning=cfg.cleaning)
+                             prune_after=cfg.prune_after, forget_after=cfg.forget_after, cleaning=cfg.cleaning,
+                             landmarks=list(cfg.saved_map) or None, reach_m=_reach(detector))
         self.index = 0
         self.angles = cfg.scan.angles_rad()[:cfg.scan.detected]     # a repeated last angle left out
 
@@ -149,7 +152,7 @@ class Session:
         slim step: making it is a good part of a replayed step's cost when nothing looks)."""
         odometry = np.asarray(odometry, dtype=float)
         m = self.mapper
-        if m.mode == "slam":
+        if m.mode != "known":
             if self.index > 0 if moved is None else moved:
                 m.move(odometry, self.cfg.odometry.covariance(odometry))
         elif true_pose is not None:
@@ -160,6 +163,7 @@ class Session:
             found = self.detector.detect(self.angles, self.detected_part(scan.intensity_v), self.cfg.scan.circular)
         pose_before = m.pose
         n_nis = len(m.nis)
+        n_found = len(m.relocalisations)
         obs = [Observation(d.type, d.range_m, d.azimuth_rad, d.covariance, d.posterior,
                            d.radius_m if d.type == "cylinder" else None) for d in found]
         ids = m.update(obs)
@@ -170,16 +174,28 @@ class Session:
                                       radius.get(i, 0.0) if d.type == "cylinder" else 0.0)
                       for d, i in zip(found, ids)]
         nees = None
-        if true_pose is not None and m.mode == "slam":
+        if true_pose is not None and m.mode != "known":
             e = np.asarray(true_pose, float) - m.pose
             e[2] = wrap(e[2])
             cov = m.pose_covariance
             nees = float(e @ np.linalg.solve(cov, e)) if np.linalg.det(cov) > 1e-30 else None
         step = Step(self.index, time_s, odometry, m.pose, m.pose_covariance,
                     None if true_pose is None else np.asarray(true_pose, float), scan, detections,
-                    landmarks, list(m.nis[n_nis:]), nees, pose_before)
+                    landmarks, list(m.nis[n_nis:]), nees, pose_before,
+                    None if m.mode != "localize" else "relocalised" if len(m.relocalisations) > n_found else m.status)
         self.index += 1
         return step
+
+
+def _reach(detector: Detector) -> dict:
+    """Per type, the nearest of the references' farthest ranges over their surfaces: any
+    surface of that type is seen nearer than this (a saved cylinder missed there is gone)."""
+    out = {}
+    for v, lib in detector.libraries.items():
+        for t in TARGET_TYPES:
+            far = float(lib[t].range_m.max())
+            out[t] = min(out.get(t, far), far)
+    return out
 
 
 def one_blas_thread():
@@ -294,6 +310,11 @@ def session_metrics(cfg: SessionConfig, detector: Detector, steps: list[Step]) -
                  single_detections(cfg, steps), single_detections(cfg, steps, placed_with="true"))
     nees = [s.nees for s in steps if s.nees is not None]
     m["pose_nees_mean"] = float(np.mean(nees)) if nees else None
+    err = [float(np.hypot(*(s.pose[:2] - s.true_pose[:2]))) * 100 for s in steps if s.true_pose is not None]
+    m["mean_pose_error_cm"] = float(np.mean(err)) if err else None
+    if cfg.mode == "localize":
+        m["relocalised_at"] = [s.index for s in steps if s.localisation == "relocalised"]
+        m["lost_at_end"] = steps[-1].localisation == "lost"
     nis = [v for s in steps for v in s.nis]
     m["nis_mean"] = float(np.mean(nis)) if nis else None
     m["seed"] = cfg.seed

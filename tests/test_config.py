@@ -164,3 +164,35 @@ def test_an_integer_too_large_for_a_float_is_one_line_naming_the_key(tmp_path, c
                  "--no-rerun", "-q", "--out", str(tmp_path)])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "mapping.gate_probability" in err and "too large" in err
+
+
+def test_saved_maps_are_read_and_bad_ones_named_in_one_line(tmp_path):
+    """mapping.map (localize) and mapping.prior_map (slam) read a map.json; a missing key, a
+    key of the other mode, a missing, corrupt or empty map each give one line naming it."""
+    import json
+
+    from irmap.config import load_session
+
+    room = default_config_path("room.yaml")
+    good = tmp_path / "map.json"
+    lm = {"id": 4, "type": "corner", "position_m": [1.0, 2.0], "covariance": [[1e-4, 0], [0, 1e-4]], "sightings": 5}
+    good.write_text(json.dumps({"format": "irmap-feature-map", "version": 1, "frame": "map", "landmarks": [lm]}))
+    cfg = load_session(room, ["mapping.mode=localize", f"mapping.map={good}"])
+    assert [(m.id, m.type, m.mean.tolist()) for m in cfg.saved_map] == [(4, "corner", [1.0, 2.0])]
+    assert "map" in cfg.files
+    cfg = load_session(room, [f"mapping.prior_map={good}"])
+    assert len(cfg.saved_map) == 1 and cfg.mode == "slam"
+    empty = tmp_path / "empty.json"
+    empty.write_text(json.dumps({"format": "irmap-feature-map", "version": 1, "frame": "map", "landmarks": []}))
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    cases = [(["mapping.mode=localize"], "mapping.map: missing"),
+             (["mapping.mode=localize", f"mapping.prior_map={good}"], "mapping.prior_map: is for mapping.mode slam"),
+             ([f"mapping.map={good}"], "mapping.map: is for mapping.mode localize"),
+             (["mapping.mode=localize", f"mapping.map={tmp_path / 'none.json'}"], "none.json: cannot read"),
+             (["mapping.mode=localize", f"mapping.map={bad}"], "bad.json: not JSON"),
+             ([f"mapping.prior_map={empty}"], "the map is empty")]
+    for overrides, message in cases:
+        with pytest.raises(ConfigError) as exc:
+            load_session(room, overrides)
+        assert message in str(exc.value) and "\n" not in str(exc.value), (overrides, str(exc.value))

@@ -12,6 +12,7 @@ from irmap.association import gate_value
 from irmap.filters import LandmarkFilters
 from irmap.landmarks import LandmarkEstimate, compatible, model
 from irmap.mapper import Mapper, Observation, compose, compose_jacobians
+from irmap_robot.geometry import between
 from irmap.motion import MotionNoise
 
 OFFSET = (0.05, 0.0)
@@ -377,35 +378,39 @@ def test_two_detections_of_one_scan_never_share_a_landmark():
     assert (d2[:, 0] <= m.gate).all()                  # both did gate to it
 
 
+def _outliers_session(m, scans, near_m, far_m):
+    """Three points seen from a robot creeping along x, and in each scan an outlier at a
+    random range in [near_m, far_m] and any bearing. Returns (m, the joint state's size after
+    each scan, the points, the sightings' covariance)."""
+    rng = np.random.default_rng(5)
+    truth = np.array([(1.0, 0.5), (1.5, -0.5), (0.5, 1.2)])
+    r = np.diag([0.005 ** 2, math.radians(0.5) ** 2])
+    sizes = []
+    for k in range(scans):
+        if k:
+            m.move((0.02, 0.0, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+        obs = [Observation("point", *mm.point_h(m.pose, p), r) for p in truth]
+        obs.append(Observation("point", float(rng.uniform(near_m, far_m)), float(rng.uniform(-3, 3)), r))
+        m.update(obs)
+        sizes.append(m.state_size)
+    return m, sizes, truth, r
+
+
 def test_tentative_landmarks_are_pruned_and_never_touch_the_slam_state():
     """Outliers seen once are tentative: they never enter the joint state, nor move the
     pose, and are dropped ``prune_after`` scans later; the true landmarks stay. With
     outliers that gate with nothing, the joint state is the one of the session without them."""
-    rng = np.random.default_rng(5)
-    truth = np.array([(1.0, 0.5), (1.5, -0.5), (0.5, 1.2)])
-    r = np.diag([0.005 ** 2, math.radians(0.5) ** 2])
-    m = Mapper("slam", pose_covariance=np.zeros((3, 3)), prune_after=4)
-    sizes = []
-    for k in range(20):
-        if k:
-            m.move((0.02, 0.0, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
-        obs = [Observation("point", *mm.point_h(m.pose, p), r) for p in truth]
-        obs.append(Observation("point", float(rng.uniform(0.5, 3.0)), float(rng.uniform(-3, 3)), r))   # an outlier
-        pose_before = m.pose
-        m.update(obs)
-        sizes.append((m.state_size, len(m.landmarks)))
+    m, sizes, truth, r = _outliers_session(Mapper("slam", pose_covariance=np.zeros((3, 3)), prune_after=4), 20, 0.5, 3.0)
     assert m.pruned >= 15
     assert len(m.estimates()) == 3 and len(m.landmarks) <= 3 + 4
     # the pose, 3 landmarks, and a pose clone for each scan whose outlier is still tentative
-    assert max(s for s, _ in sizes[3:]) <= 3 + 2 * 3 + 3 * 4
+    assert max(sizes[3:]) <= 3 + 2 * 3 + 3 * 4
     assert m.max_state_landmarks == 3
     clean_run = Mapper("slam", pose_covariance=np.zeros((3, 3)), prune_after=4)
-    rng = np.random.default_rng(5)
     for k in range(20):
         if k:
             clean_run.move((0.02, 0.0, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
         clean_run.update([Observation("point", *mm.point_h(clean_run.pose, p), r) for p in truth])
-        rng.uniform(0.5, 3.0), rng.uniform(-3, 3)
     x, P = m.joint_state()
     x0, p0 = clean_run.joint_state()
     np.testing.assert_array_equal(x[:9], x0)
@@ -478,3 +483,119 @@ def test_a_duplicate_that_the_old_mapper_made_is_not_made():
     est = m.estimates()
     assert len(est) == 3
     assert sorted(np.round([e.mean[1] for e in est], 1)) == [-0.2, 0.0, 0.2]
+
+
+def _saved_room():
+    """The synthetic room's landmarks as a saved map (1 mm, 0.05 deg sigmas)."""
+    out = [LandmarkEstimate(i, "plane", np.array(w), np.diag([1e-6, math.radians(0.05) ** 2]), 9, True, (-3.0, 3.0))
+           for i, w in enumerate(WALLS)]
+    out += [LandmarkEstimate(10 + i, kind, np.array(p), np.diag([1e-6, 1e-6]), 9, True, radius_m=0.048 if kind == "cylinder" else 0.0)
+            for i, (kind, p) in enumerate(POINTS)]
+    return out
+
+
+def _localise(start_error, kidnap_at=None, seed=0, n=60):
+    """Localisation along the loop in the saved room; the robot carried off at stop
+    ``kidnap_at`` (1 m towards the room's middle and turned 90 deg, the odometry not told) and
+    driving on from there as planned. Returns the mapper and the position errors (n,)."""
+    rng = np.random.default_rng(seed)
+    poses, incs = trajectory(n)
+    m = Mapper("localize", pose=compose(poses[0], start_error), pose_covariance=np.diag([1e-4, 1e-4, 1e-4]),
+               offset_m=OFFSET, landmarks=_saved_room())
+    errors, carried = [], None
+    for k, pose in enumerate(poses):
+        if k:
+            m.move(incs[k - 1] + rng.multivariate_normal([0, 0, 0], U_COV), U_COV)
+        if k == kidnap_at:
+            d = -1.0 * pose[:2] / np.hypot(*pose[:2])
+            carried = (pose, np.array([pose[0] + d[0], pose[1] + d[1], wrap(pose[2] + math.pi / 2)]))
+        truth = pose if carried is None else compose(carried[1], between(carried[0], pose))
+        m.update([o for o, _, _ in observe(truth, rng, reach=3.0)])
+        errors.append(float(np.hypot(*(m.pose[:2] - truth[:2]))))
+    return m, np.array(errors)
+
+
+def test_localisation_in_a_saved_map_tracks_and_finds_a_robot_started_far_off():
+    """Tracking in the fixed map from the right start: a few mm; from a start 1 m and 90 deg
+    off, the robot is lost, then found from its first scans, then tracked. The map stays."""
+    m, err = _localise((0.0, 0.0, 0.0))
+    assert m.relocalisations == [] and err.max() < 0.02 and err.mean() < 0.006
+    m, err = _localise((1.0, 0.0, math.pi / 2))
+    assert len(m.relocalisations) >= 1 and m.relocalisations[0][0] <= 3
+    assert err[5:].max() < 0.02 and m.status == "tracking"
+    saved = {lm.id: lm.mean for lm in _saved_room()}
+    assert all(np.allclose(model(e.type).difference(e.mean, saved[e.id]), 0.0, atol=1e-15)
+               for e in m.landmark_estimates())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_kidnapped_robot_is_relocalised_within_five_stops(seed):
+    m, err = _localise((0.0, 0.0, 0.0), kidnap_at=25, seed=seed)
+    assert err[24] < 0.02 and err[25] > 0.5                 # tracking, then carried off
+    assert any(25 <= k <= 30 for k, _, _ in m.relocalisations)
+    assert err[31:].max() < 0.02
+
+
+def _slam_over(prior, seed, points=POINTS, reach_m=None):
+    """A SLAM session of the synthetic loop, from a saved map ``prior`` (or none)."""
+    global POINTS
+    saved_points, POINTS = POINTS, points
+    try:
+        rng = np.random.default_rng(seed)
+        poses, incs = trajectory()
+        m = Mapper("slam", pose=poses[0], pose_covariance=np.diag([1e-8, 1e-8, 1e-8]), offset_m=OFFSET,
+                   landmarks=prior, reach_m=reach_m)
+        for k, pose in enumerate(poses):
+            if k:
+                m.move(incs[k - 1] + rng.multivariate_normal([0, 0, 0], U_COV), U_COV)
+            m.update([o for o, _, _ in observe(pose, rng)])
+        return m
+    finally:
+        POINTS = saved_points
+
+
+def _point_errors(est, points=POINTS):
+    """Each true point's distance to the nearest mapped one of its type, and the count of
+    mapped points of each true one within 10 cm (duplicates if above 1); the corners, out of
+    the loop's reach, left out."""
+    out, counts = [], []
+    for kind, p in points:
+        near = [np.hypot(*(e.mean - p)) for e in est if e.type == kind]
+        if kind == "corner":
+            assert not near
+            continue
+        out.append(min(near))
+        counts.append(sum(d < 0.1 for d in near))
+    return np.array(out), counts
+
+
+def test_a_session_over_a_saved_map_refines_it_and_duplicates_nothing():
+    first = _slam_over(None, 0).estimates()
+    second = _slam_over(first, 1)
+    est = second.estimates()
+    err1, n1 = _point_errors(first)
+    err2, n2 = _point_errors(est)
+    assert n1 == n2 == [1] * 4 and len([e for e in est if e.type == "plane"]) == 4 and len(est) == len(first)
+    assert np.sqrt(np.mean(err2 ** 2)) <= np.sqrt(np.mean(err1 ** 2))
+    assert {e.id for e in first} <= {e.id for e in est}                 # the saved ids are kept
+
+
+def test_a_saved_cylinder_seen_to_be_gone_leaves_the_map():
+    """The first cylinder moved 60 cm between the sessions: the second drops the old one
+    (in reach, nothing in between, not seen) and maps the new; without a reach it keeps both."""
+    first = _slam_over(None, 0).estimates()
+    moved = [(k, (0.9, -0.1)) if p == (0.9, -0.7) else (k, p) for k, p in POINTS]
+    second = _slam_over(first, 1, points=moved, reach_m={"cylinder": 1.0})
+    cyl = sorted(tuple(np.round(e.mean, 1)) for e in second.estimates() if e.type == "cylinder")
+    assert cyl == [(-1.0, -0.2), (0.9, -0.1)] and len(second.gone) == 1
+    kept = _slam_over(first, 1, points=moved)
+    assert len([e for e in kept.estimates() if e.type == "cylinder"]) == 3
+
+
+def test_a_tentative_landmark_seen_once_lets_its_pose_clone_go_but_stays():
+    """Without pruning, outliers seen once stay tentative (still there to associate with),
+    but after ``forget_after`` scans their pose clones leave the joint state, which stays
+    bounded; the true landmarks are unchanged."""
+    m, sizes, _, _ = _outliers_session(Mapper("slam", pose_covariance=np.zeros((3, 3)), forget_after=3), 30, 5.0, 9.0)
+    assert m.pruned == 0 and len(m.landmarks) == 3 + 30 and len(m.estimates()) == 3
+    assert max(sizes[3:]) <= 3 + 2 * 3 + 3 * 3

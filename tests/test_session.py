@@ -555,3 +555,23 @@ def test_a_log_without_its_files_world_or_trajectory_replays_with_irmaps_default
 @pytest.mark.parametrize("offset", ["[.nan, 0]", "[true, 0]", "[5]"])
 def test_a_table_offset_that_is_not_two_finite_numbers_is_refused(offset):
     assert "table_offset_cm" in config_error([f"robot.table_offset_cm={offset}"])
+
+
+def test_a_session_localises_in_the_map_of_another_and_its_log_replays_with_the_map(tmp_path):
+    """The room mapped (seed 3), then a session of other noise (seed 4) localised in that map
+    from the CLI: the pose within 1 cm on average, never lost; the map stays the saved one;
+    the log replays from the map text it holds, with the same poses."""
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert main(["run", "--config", str(default_config_path("room.yaml")), "--out", str(first), "--seed", "3"]) == 0
+    assert main(["run", "--config", str(default_config_path("room.yaml")), "--out", str(second), "--seed", "4",
+                 "--set", "mapping.mode=localize", "--set", f"mapping.map={first / 'map.json'}"]) == 0
+    metrics = json.loads((second / "metrics.json").read_text())
+    assert metrics["mean_pose_error_cm"] < 1.0 and metrics["relocalised_at"] == [] and not metrics["lost_at_end"]
+    saved = {lm.id: lm.mean for lm in read_json(first / "map.json")}
+    kept = read_json(second / "map.json")
+    assert sorted(saved) == sorted(lm.id for lm in kept)
+    (first / "map.json").unlink()                       # the replay needs only the log
+    cfg, steps, _, _ = replay(second / "session.jsonl")
+    assert cfg.mode == "localize" and len(cfg.saved_map) == len(kept)
+    final_cm = float(np.hypot(*(steps[-1].pose[:2] - steps[-1].true_pose[:2]))) * 100
+    assert final_cm == pytest.approx(metrics["final_pose_error_cm"], abs=1e-6)

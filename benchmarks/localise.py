@@ -1,0 +1,125 @@
+"""Localisation in a saved map: tracking, a start far off, and a kidnapped robot.
+
+    python benchmarks/localise.py [--config room.yaml] [--seeds 0-4] [--json PATH]
+
+For each seed: a SLAM session of the room (seed s) makes the map; a second session (seed
+s + 500: other sensor and odometry noise) localises in it (``mapping.mode: localize``):
+
+- tracking: started where it is; the mean position error over the session;
+- started far off: the mapper told a start 1 m and 90 deg away from the truth; the stop at
+  which it is relocalised, and the mean error after;
+- kidnapped: at the middle stop the robot is carried about 1 m and turned about 90 deg, the
+  odometry not told: put down on a later pose of its own path (the one nearest 1 m and
+  90 deg away), from which it drives on as planned. The stops until it is relocalised
+  (target: at most 5), and the error at the end.
+
+Targets (issue 16): mean pose error at most 1 cm; relocalised within 5 stops of a kidnap.
+"""
+
+import os
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[var] = "1"
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+
+import numpy as np
+from irmap.config import load_session
+from irmap.session import Session, one_blas_thread, plan, run
+from irmap_robot.config import default_config_path
+from irmap_robot.geometry import compose
+
+
+def carried(poses, k):
+    """The stop j > k whose planned pose is nearest 1 m and 90 deg away from stop k's."""
+    def cost(j):
+        d = float(np.hypot(*(poses[j][:2] - poses[k][:2])))
+        turn = abs(math.degrees(math.atan2(math.sin(poses[j][2] - poses[k][2]), math.cos(poses[j][2] - poses[k][2]))))
+        return abs(d - 1.0) + abs(turn - 90.0) / 90.0
+
+    return min(range(k + 2, len(poses)), key=cost)
+
+
+def localise(cfg, detector, saved, start_guess=None, kidnap_at=None, after=12):
+    """One localisation session; returns (position errors (n,), relocalised stops, lost at
+    end); with ``kidnap_at``, ``after`` stops follow the kidnap."""
+    cfg = dataclasses.replace(cfg, mode="localize", saved_map=tuple(saved))
+    rig = cfg.simulated_rig()
+    guess = cfg if start_guess is None else dataclasses.replace(cfg, start_pose=start_guess)
+    session = Session(guess, detector)
+    moves = plan(cfg)
+    spot = None
+    if kidnap_at is not None:
+        poses = [cfg.start_pose]
+        for u in moves:
+            poses.append(compose(poses[-1], u))
+        j = carried(poses, kidnap_at)
+        spot = poses[j]
+        moves = moves[:kidnap_at] + moves[j:j + after]
+    sp = cfg.scan
+    errors, found = [], []
+    with one_blas_thread():
+        for k in range(len(moves) + 1):
+            odo = np.zeros(3) if k == 0 else rig.drive(moves[k - 1])
+            if k == kidnap_at:
+                rig.true_pose = spot.copy()
+            step = session.step(odo, rig.scan(sp.start_mdeg, sp.step_mdeg, sp.count), rig.true_pose)
+            errors.append(float(np.hypot(*(step.pose[:2] - rig.true_pose[:2]))) * 100)
+            if step.localisation == "relocalised":
+                found.append(k)
+    return np.array(errors), found, session.mapper.status == "lost"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default="room.yaml")
+    ap.add_argument("--seeds", default="0-4")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    lo, _, hi = args.seeds.partition("-")
+    seeds = list(range(int(lo), int(hi or lo) + 1))
+    path = default_config_path(args.config) if not args.config.startswith((".", "/")) else args.config
+    rows, detector = [], None
+    print(f"{args.config}, seeds {seeds[0]}-{seeds[-1]} (maps with seed s, localisation with seed s + 500)")
+    print(f"{'seed':>5}{'tracking cm':>13}{'far: found at':>15}{'cm after':>10}{'kidnap: stops':>15}{'cm at end':>11}")
+    for seed in seeds:
+        cfg = load_session(path, [f"seed={seed}"])
+        steps, detector = run(cfg, cfg.simulated_rig(), None, detector=detector)
+        saved = [lm for lm in steps[-1].landmarks if lm.confirmed]
+        cfg2 = load_session(path, [f"seed={seed + 500}"])
+        track, _, _ = localise(cfg2, detector, saved)
+        wrong = compose(cfg2.start_pose, (1.0, 0.0, math.pi / 2))
+        far, far_found, far_lost = localise(cfg2, detector, saved, start_guess=wrong)
+        mid = len(plan(cfg2)) // 2
+        kid, kid_found, kid_lost = localise(cfg2, detector, saved, kidnap_at=mid)
+        after = [k - mid for k in kid_found if k >= mid]
+        row = {"seed": seed, "tracking_mean_cm": float(track.mean()),
+               "far_found_at": far_found[0] if far_found else None,
+               "far_mean_after_cm": float(far[far_found[0]:].mean()) if far_found else None,
+               "kidnap_stops": after[0] if after else None, "kidnap_final_cm": float(kid[-1]),
+               "lost": bool(far_lost or kid_lost)}
+        rows.append(row)
+
+        def show(v, f):
+            return f"{v:{f}}" if v is not None else "never"
+
+        print(f"{seed:>5}{row['tracking_mean_cm']:>13.2f}{show(row['far_found_at'], '>15d')}"
+              f"{show(row['far_mean_after_cm'], '>10.2f')}{show(row['kidnap_stops'], '>15d')}"
+              f"{row['kidnap_final_cm']:>11.2f}", flush=True)
+    tr = np.mean([r["tracking_mean_cm"] for r in rows])
+    ks = [r["kidnap_stops"] for r in rows]
+    ok = sum(k is not None and k <= 5 for k in ks)
+    print(f"mean tracking error {tr:.2f} cm; kidnaps relocalised within 5 stops: {ok} of {len(rows)}; "
+          f"starts 1 m / 90 deg off found: {sum(r['far_found_at'] is not None for r in rows)} of {len(rows)}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
