@@ -44,13 +44,15 @@ _WALL = model("plane")
 
 @dataclass(frozen=True)
 class PoseCandidate:
-    """A global pose (3,), the local landmarks it lays inside a map landmark's gate, and the
-    inliers of the best candidate that is not the same pose (the runner-up)."""
+    """A global pose (3,), the local landmarks it lays inside a map landmark's gate (and how
+    many of those are points: walls alone fit many poses), and the inliers of the best
+    candidate that is not the same pose (the runner-up)."""
 
     pose: np.ndarray
     inliers: int
     runner_up: int
     local: int
+    point_inliers: int = 0
 
 
 def local_map(scans, offset_m=(0.0, 0.0), radius_m: float = 0.048) -> list[tuple]:
@@ -145,7 +147,10 @@ def global_pose(scans, saved: list[LandmarkEstimate], offset_m=(0.0, 0.0), radiu
           (np.abs(wrap(cands[:, 2] - best[2])) > math.radians(10.0))
     runner = int(score[far].max()) if far.any() else 0
     best = _refine(best, local, saved, gate)
-    return PoseCandidate(best, int(score[order[0]]), runner, len(local))
+    points = [item for item in local if not is_wall(item[0])]
+    on_points = int(_inliers(best[None, :], points, saved, gate, pose_sigma_m, math.radians(pose_sigma_deg))[0]) \
+        if points else 0
+    return PoseCandidate(best, int(score[order[0]]), runner, len(local), on_points)
 
 
 def pose_inliers(pose, scans, saved: list[LandmarkEstimate], offset_m=(0.0, 0.0), radius_m: float = 0.048,

@@ -460,20 +460,20 @@ class Mapper:
         self._joint.update_pose(self._robot(robot).row, np.asarray(z, float), h, hx, r + hl @ cov @ hl.T)
 
     def _lost(self, obs: list[Observation], ids: list[int | None], robot: int) -> bool:
-        """Localisation: keep the scan, and check the pose against the map (see
-        :meth:`_relocalise`). After ``lost_after`` scans in a row whose two or more detections
-        matched nothing the robot is lost; while lost, and at every scan once
-        ``relocalise_scans`` are kept, the map is searched for its pose from the last scans
-        (:func:`irmap.localization.global_pose`). Returns whether it was relocalised."""
+        """Localisation: keep the scan. After ``lost_after`` scans in a row whose two or more
+        detections matched nothing the robot is lost, and while lost the map is searched for
+        its pose from the last scans (:meth:`_relocalise`). Returns whether it was
+        relocalised. (Searching at every scan, to catch a kidnapped robot whose filter goes on
+        fitting a wrong pose to the few features it sees, made false jumps in the room:
+        walls alone fit many poses.)"""
         self._recent = (self._recent + [(self._odometry[robot].copy(), obs)])[-self.relocalise_scans:]
         matched = sum(i is not None for i in ids)
         self._misses = self._misses + 1 if len(obs) >= 2 and matched == 0 else 0
         if self._misses >= self.lost_after:
             self.status = "lost"
-        if self.status == "lost":
-            self.lost_scans += 1
-        elif len(self._recent) < self.relocalise_scans:
+        if self.status != "lost":
             return False
+        self.lost_scans += 1
         return self._relocalise(robot)
 
     def _relocalise(self, robot: int) -> bool:
@@ -490,7 +490,8 @@ class Mapper:
         scans = [(between(now, odo), o) for odo, o in self._recent]
         saved = [e for e in self.landmark_estimates() if e.confirmed]
         cand = global_pose(scans, saved, self.offset_m, self.radius_m)
-        if cand is None or cand.inliers < self.relocalise_min_inliers or cand.inliers < cand.runner_up + 2:
+        if cand is None or cand.inliers < self.relocalise_min_inliers or cand.inliers < cand.runner_up + 2 \
+                or cand.point_inliers < 2:
             return False
         here = self.pose_of(robot)
         if self.status != "lost":
