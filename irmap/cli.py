@@ -523,10 +523,12 @@ def _picture(path: Path, cfg, steps) -> None:
     from .export import write_png
 
     if steps:
-        true_poses = [s.true_pose for s in steps if s.true_pose is not None]
+        robots = sorted({s.robot for s in steps})             # a path a robot
+        poses = [np.array([s.pose for s in steps if s.robot == k]) for k in robots]
+        known = all(s.true_pose is not None for s in steps)
+        true_poses = [np.array([s.true_pose for s in steps if s.robot == k]) for k in robots] if known else None
         write_png([lm for lm in steps[-1].landmarks if lm.confirmed], path, truth=cfg.truth,
-                  poses=np.array([s.pose for s in steps]),
-                  true_poses=np.array(true_poses) if len(true_poses) == len(steps) else None)
+                  poses=poses, true_poses=true_poses)
 
 
 def _open_rig(cfg):

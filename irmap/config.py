@@ -31,7 +31,7 @@ from .detector import DetectorSettings, Spread, Variant
 from .protocol import ProtocolConfig, protocol_config_from_section
 from .truth import Truth, features
 
-__all__ = ["ScanPlan", "ReferenceFile", "SessionConfig", "load_session", "session_config", "parse_refs",
+__all__ = ["ScanPlan", "ReferenceFile", "RobotPlan", "SessionConfig", "load_session", "session_config", "parse_refs",
            "apply_overrides", "FILES"]
 
 FILES = ("sensor", "targets", "protocols")
@@ -76,6 +76,17 @@ class ReferenceFile:
 
 
 @dataclass(frozen=True)
+class RobotPlan:
+    """One robot's part of a session: its start pose (3,) (x_m, y_m, heading_rad), world
+    frame, known; its waypoints (n, 2), world frame, metres (empty in a replayed log that has
+    none); its longest straight step, metres."""
+
+    start_pose: np.ndarray
+    waypoints_m: np.ndarray
+    step_m: float
+
+
+@dataclass(frozen=True)
 class SessionConfig:
     """A session's settings, from a YAML file such as ``configs/room.yaml``.
 
@@ -84,6 +95,8 @@ class SessionConfig:
     of the files it names (sensor, targets, protocols), kept for the session log.
     ``variants`` are the surfaces to simulate references of, ``datasets`` the reference
     files to read; ``waypoints_m`` is empty for a replayed log that has none.
+    ``robots``: the robots of a ``robots:`` config, empty for one robot (``robot.start`` and
+    ``trajectory``); with them, start_pose, waypoints_m and step_m are robot 0's.
     """
 
     source: str
@@ -120,14 +133,24 @@ class SessionConfig:
     new_chi2: float | None = None
     cleaning: Cleaning = Cleaning()
     saved_map: tuple = ()            # mapping.map (localize) or mapping.prior_map (slam): its landmarks
+    robots: tuple[RobotPlan, ...] = ()
 
-    def simulated_rig(self, seed: int | None = None) -> SimulatedRig:
-        """The simulated robot at the start pose, its noise seeded by ``seed`` (the config's
-        by default)."""
+    def robot_plans(self) -> tuple[RobotPlan, ...]:
+        """Every robot's start and trajectory: the ``robots:`` list, or the one robot's."""
+        return self.robots or (RobotPlan(self.start_pose, self.waypoints_m, self.step_m),)
+
+    def simulated_rig(self, seed: int | None = None, robot: int = 0) -> SimulatedRig:
+        """The simulated ``robot`` at its start pose, its noise seeded by ``seed`` (the
+        config's by default), or by ``[seed, robot]`` in a ``robots:`` session, so that every
+        robot has its own noise."""
         if self.world is None:
             raise ConfigError(f"{self.source}: world: a simulated rig needs a world")
-        return SimulatedRig(self.world, self.sensor, self.n_sensors, self.start_pose, self.table_offset_m,
-                            self.odometry, self.seed if seed is None else seed)
+        plans = self.robot_plans()
+        if not 0 <= robot < len(plans):
+            raise ValueError(f"no robot {robot!r}: the session has {len(plans)}")
+        seed = self.seed if seed is None else seed
+        return SimulatedRig(self.world, self.sensor, self.n_sensors, plans[robot].start_pose, self.table_offset_m,
+                            self.odometry, [seed, robot] if self.robots else seed)
 
 
 def apply_overrides(raw: dict, overrides: list[str] | None, where: str) -> dict:
@@ -259,9 +282,16 @@ def session_config(data: dict, where: str, base: Path, files: dict | None = None
     truth = None
     seed = root.integer("seed", minimum=0, maximum=2 ** 63 - 1)
     r = root.section("robot")
-    st = r.section("start")
-    start = np.array([*st.points_one("position_cm"), st.angle("heading_deg")])
-    st.done()
+    robots = _robots(root, where, replaying)
+    if robots:
+        if r.has("start"):
+            raise r.error("start", "not with robots: (each robot's start is in its entry)")
+        if root.has("trajectory"):
+            raise root.error("trajectory", "not with robots: (each robot's trajectory is in its entry)")
+        start = robots[0].start_pose
+    else:
+        st = r.section("start")
+        start = _start(st)
     radius = r.length("radius_cm", 0.0, minimum=0.0)
     off = r.raw("table_offset_cm")
     if not (isinstance(off, list) and len(off) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
@@ -270,7 +300,9 @@ def session_config(data: dict, where: str, base: Path, files: dict | None = None
     offset = (off[0] / 100.0, off[1] / 100.0)
     n_sensors = r.integer("sensors", minimum=1, maximum=2)
     r.done()
-    if replaying and not root.has("trajectory"):
+    if robots:
+        waypoints, step = robots[0].waypoints_m, robots[0].step_m
+    elif replaying and not root.has("trajectory"):
         waypoints, step = np.zeros((0, 2)), 1.0
     else:
         t = root.section("trajectory")
@@ -330,10 +362,45 @@ def session_config(data: dict, where: str, base: Path, files: dict | None = None
     cfg = SessionConfig(where, raw, texts, seed, world, truth, sensor, targets, protocol, start, radius, offset,
                         n_sensors, waypoints, step, scan, odometry, ref_seed, window, tuple(variants), tuple(datasets),
                         sigma_scale, detector, mode, confirm, gate, new, rig, prune, forget, gate_chi2, new_chi2,
-                        cleaning, saved_map)
-    if world is not None and waypoints.size:
-        _check_trajectory(cfg, root)
+                        cleaning, saved_map, tuple(robots))
+    if world is not None:
+        for k, p in enumerate(cfg.robot_plans()):
+            if p.waypoints_m.size:
+                _check_trajectory(cfg, p, f"robots[{k}]." if robots else "")
     return cfg
+
+
+def _start(st: Section) -> np.ndarray:
+    """A ``start:`` section: (x_m, y_m, heading_rad)."""
+    start = np.array([*st.points_one("position_cm"), st.angle("heading_deg")])
+    st.done()
+    return start
+
+
+def _robots(root: Section, where: str, replaying: bool) -> list[RobotPlan]:
+    """``robots:``, a list of {start: {position_cm, heading_deg}, trajectory: {waypoints_cm,
+    step_cm}}, one per robot; absent: [] (one robot, from robot.start and trajectory)."""
+    if not root.has("robots"):
+        return []
+    items = root.raw("robots")
+    if not isinstance(items, list) or not items:
+        raise root.error("robots", f"expected a list of {{start, trajectory}}, one per robot, got {items!r}")
+    out = []
+    for k, item in enumerate(items):
+        if not isinstance(item, Mapping):
+            raise root.error(f"robots[{k}]", f"expected a mapping with start and trajectory, got {item!r}")
+        rb = Section(item, where, f"robots[{k}]")
+        start = _start(rb.section("start"))
+        if replaying and not rb.has("trajectory"):
+            waypoints, step = np.zeros((0, 2)), 1.0
+        else:
+            t = rb.section("trajectory")
+            waypoints = np.array(t.points("waypoints_cm", minimum=1))
+            step = t.length("step_cm", minimum=1.0)
+            t.done()
+        rb.done()
+        out.append(RobotPlan(start, waypoints, step))
+    return out
 
 
 def _scan_plan(s: Section) -> ScanPlan:
@@ -425,8 +492,9 @@ def _spread(sc: Section, t: str) -> Spread:
     return out
 
 
-def _check_trajectory(cfg: SessionConfig, root: Section) -> None:
-    """Every waypoint in free space, every leg clear of walls by the robot's radius."""
+def _check_trajectory(cfg: SessionConfig, robot: RobotPlan, prefix: str = "") -> None:
+    """Every waypoint of ``robot`` in free space, every leg clear of walls by the robot's
+    radius; ``prefix`` (``robots[k].``) names the robot in messages."""
     w = cfg.world
     obstacles = [LineString([a, b]) for a, b in zip(w.seg_start_m, w.seg_end_m)]
     obstacles += [Point(c).buffer(r, 32) for c, r in zip(w.circle_center_m, w.circle_radius_m)]
@@ -434,9 +502,9 @@ def _check_trajectory(cfg: SessionConfig, root: Section) -> None:
     # rooms are the outermost polygons (seen from inside), pillars the ones inside them
     rooms = [p for p in w.polygons if not any(q is not p and q.contains(p) for q in w.polygons)]
     pillars = [p for p in w.polygons if not any(p is r for r in rooms)]
-    pts = [cfg.start_pose[:2], *cfg.waypoints_m]
+    pts = [robot.start_pose[:2], *robot.waypoints_m]
     for i, p in enumerate(pts):
-        where = "robot.start" if i == 0 else f"trajectory.waypoints_cm[{i - 1}]"
+        where = (f"{prefix}start" if prefix else "robot.start") if i == 0 else f"{prefix}trajectory.waypoints_cm[{i - 1}]"
         q = Point(p)
         if (rooms and not any(r.contains(q) for r in rooms)) or any(pl.contains(q) for pl in pillars):
             raise ConfigError(f"{cfg.source}: {where}: ({p[0] * 100:g}, {p[1] * 100:g}) cm is unreachable: "
@@ -449,7 +517,7 @@ def _check_trajectory(cfg: SessionConfig, root: Section) -> None:
         if leg.length == 0:
             continue
         if solid.distance(leg) < cfg.robot_radius_m or any(pl.intersects(leg) for pl in pillars):
-            raise ConfigError(f"{cfg.source}: trajectory: the leg from ({a[0] * 100:g}, {a[1] * 100:g}) to "
+            raise ConfigError(f"{cfg.source}: {prefix}trajectory: the leg from ({a[0] * 100:g}, {a[1] * 100:g}) to "
                               f"({b[0] * 100:g}, {b[1] * 100:g}) cm runs through a wall or object "
                               f"(robot radius {cfg.robot_radius_m * 100:g} cm)")
 

@@ -142,7 +142,8 @@ def map_png(landmarks: list[LandmarkEstimate], path: str | Path, truth=None, pos
     markers by type with their ``probability`` covariance ellipses, cylinders as circles of
     ``cylinder_radius_m`` with ellipses on their centres; tentative landmarks are faded);
     truth : a :class:`~irmap.truth.Truth` drawn in grey underneath; poses : (n, 3) the
-    estimated path (x_m, y_m, heading_rad), its last pose as an arrow; true_poses : (n, 3) the
+    estimated path (x_m, y_m, heading_rad), its last pose as an arrow, or a list of such, one a
+    robot (and the same for true_poses); true_poses : (n, 3) the
     true path when known. Returns ``path``.
     """
     plt = _pyplot()
@@ -161,14 +162,17 @@ def map_png(landmarks: list[LandmarkEstimate], path: str | Path, truth=None, pos
             if p.type == "cylinder":
                 ring = circles_m(p.position_m, p.radius_m)[0]
                 ax.fill(ring[:, 0], ring[:, 1], color=_mpl(TRUTH_COLOR, 0.6), lw=0, zorder=1)
-    for label, track, color in (("true path", true_poses, TRUE_PATH_COLOR), ("path", poses, PATH_COLOR)):
-        if track is None or len(track) == 0:
+    for label, tracks, color in (("true path", true_poses, TRUE_PATH_COLOR), ("path", poses, PATH_COLOR)):
+        if tracks is None:
             continue
-        track = np.asarray(track, dtype=float).reshape(-1, 3)
-        ax.plot(track[:, 0], track[:, 1], color=_mpl(color), lw=1.0, zorder=2, label=label)
-        x, y, th = track[-1]
-        ax.annotate("", xy=(x + 0.15 * math.cos(th), y + 0.15 * math.sin(th)), xytext=(x, y), zorder=5,
-                    arrowprops={"arrowstyle": "-|>", "color": _mpl(color), "lw": 1.2})
+        for i, track in enumerate(tracks if isinstance(tracks, list) else [tracks]):   # one a robot
+            if len(track) == 0:
+                continue
+            track = np.asarray(track, dtype=float).reshape(-1, 3)
+            ax.plot(track[:, 0], track[:, 1], color=_mpl(color), lw=1.0, zorder=2, label=None if i else label)
+            x, y, th = track[-1]
+            ax.annotate("", xy=(x + 0.15 * math.cos(th), y + 0.15 * math.sin(th)), xytext=(x, y), zorder=5,
+                        arrowprops={"arrowstyle": "-|>", "color": _mpl(color), "lw": 1.2})
     k = k_sigma(probability)
     for kind in LANDMARK_TYPES:
         group = [lm for lm in landmarks if lm.type == kind]

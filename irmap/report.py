@@ -75,6 +75,13 @@ def summary(steps: list[Step], metrics: dict | None, seconds: float) -> str:
             nees = metrics.get("pose_nees_mean")
             lines.append(f"  final pose error {cm('final_pose_error_cm')}, {deg('final_heading_error_deg')}"
                          + (f"; mean pose NEES {nees:.2f} (3 expected)" if nees is not None else ""))
+        if metrics.get("final_pose_error_cm_per_robot"):
+            lines.append("  per robot: " + "; ".join(
+                f"{k}: final {format_metric(f, 'cm')}, {format_metric(h, 'deg')}, mean {format_metric(m, 'cm')}"
+                for k, (f, h, m) in enumerate(zip(metrics["final_pose_error_cm_per_robot"],
+                                                  metrics["final_heading_error_deg_per_robot"],
+                                                  metrics["mean_pose_error_cm_per_robot"])))
+                         + " (the final pose error above is the worst robot's)")
         if metrics.get("mean_pose_error_cm") is not None:
             lines.append(f"  mean pose error over the session {cm('mean_pose_error_cm')}")
         if "relocalised_at" in metrics:

@@ -73,6 +73,8 @@ class Step:
     prior_pose : (3,) the estimate this step's detections were placed with, before its update
         (after the move); None where it is not known
     localisation : in localize mode, "tracking", "lost" or "relocalised" (this step), else None
+    robot : which robot stopped (0, 1, ...: its entry in the config's ``robots:``); odometry,
+        poses, detections and NEES are that robot's, the map is the one all of them make
     """
 
     index: int
@@ -88,6 +90,7 @@ class Step:
     nees: float | None = None
     prior_pose: np.ndarray | None = None
     localisation: str | None = None
+    robot: int = 0
 
     def slim(self) -> "Step":
         """This step without its scan and map (``None``): what a session keeps of the steps
@@ -95,14 +98,15 @@ class Step:
         return dataclasses.replace(self, scan=None, landmarks=None)
 
 
-def plan(cfg: SessionConfig) -> list[np.ndarray]:
-    """The moves (robot frame) of the session: at each waypoint a turn towards the next one,
+def plan(cfg: SessionConfig, robot: int = 0) -> list[np.ndarray]:
+    """The moves (robot frame) of ``robot`` in the session: at each waypoint a turn towards the next one,
     then equal straight steps of at most ``step_m``. The robot scans before the first move
     and after every move. Moves are in whole micrometres and microradians, as the wire
     carries them, so a serial rig drives exactly what the simulated one does."""
     moves = []
-    pose = cfg.start_pose.copy()
-    for target in cfg.waypoints_m:
+    p = cfg.robot_plans()[robot]
+    pose = p.start_pose.copy()
+    for target in p.waypoints_m:
         d = target - pose[:2]
         dist = float(np.hypot(*d))
         if dist < 1e-9:
@@ -112,7 +116,7 @@ def plan(cfg: SessionConfig) -> list[np.ndarray]:
         if abs(turn) > 1e-9:
             moves.append(quantise_odometry([0.0, 0.0, turn]))
             pose = compose(pose, moves[-1])
-        n = max(1, int(math.ceil(dist / cfg.step_m - 1e-9)))
+        n = max(1, int(math.ceil(dist / p.step_m - 1e-9)))
         for _ in range(n):
             moves.append(quantise_odometry([dist / n, 0.0, 0.0]))
             pose = compose(pose, moves[-1])
@@ -123,7 +127,8 @@ def plan(cfg: SessionConfig) -> list[np.ndarray]:
 class Session:
     """Detector and mapper of one session: give it each stop's odometry and scan, get a
     :class:`Step`. The live run and the replay of a log both go through :meth:`step`, so the
-    same inputs give the same map."""
+    same inputs give the same map. Every robot of the config maps into the one mapper, from
+    its known start pose."""
 
     def __init__(self, cfg: SessionConfig, detector: Detector):
         self.cfg = cfg
@@ -135,7 +140,10 @@ class Session:
                              confirm_after=cfg.confirm_after, gate_chi2=cfg.gate_chi2, new_chi2=cfg.new_chi2,
                              prune_after=cfg.prune_after, forget_after=cfg.forget_after, cleaning=cfg.cleaning,
                              landmarks=list(cfg.saved_map) or None, reach_m=_reach(detector))
+        for p in cfg.robot_plans()[1:]:
+            self.mapper.add_robot(p.start_pose, np.zeros((3, 3)))
         self.index = 0
+        self.stops = [0] * self.mapper.robots         # each robot's stops so far
         self.angles = cfg.scan.angles_rad()[:cfg.scan.detected]     # a repeated last angle left out
 
     def detected_part(self, scan_v: np.ndarray) -> np.ndarray:
@@ -143,30 +151,33 @@ class Session:
         return scan_v[:, :self.cfg.scan.detected]
 
     def step(self, odometry, scan: ScanReading, true_pose=None, time_s: float = 0.0,
-             moved: bool | None = None, found: list[RoomDetection] | None = None, with_map: bool = True) -> Step:
-        """One stop: move by the odometry (SLAM) or take the pose (known mode: the true
+             moved: bool | None = None, found: list[RoomDetection] | None = None, with_map: bool = True,
+             robot: int = 0) -> Step:
+        """One stop of ``robot``: move by the odometry (SLAM) or take the pose (known mode: the true
         pose, standing in for an external localisation), detect, fuse. ``moved``: whether
-        the odometry is a move to apply (default: for every stop but the first); ``found``:
+        the odometry is a move to apply (default: for every stop but the robot's first); ``found``:
         the scan's detections when they are made elsewhere (:func:`detect_stream`);
         ``with_map``: whether the step holds the map (else ``landmarks`` is None, as in a
         slim step: making it is a good part of a replayed step's cost when nothing looks)."""
         odometry = np.asarray(odometry, dtype=float)
         m = self.mapper
+        if not 0 <= robot < m.robots:
+            raise ValueError(f"no robot {robot!r}: the session has {m.robots}")
         if m.mode != "known":
-            if self.index > 0 if moved is None else moved:
-                m.move(odometry, self.cfg.odometry.covariance(odometry))
+            if self.stops[robot] > 0 if moved is None else moved:
+                m.move(odometry, self.cfg.odometry.covariance(odometry), robot=robot)
         elif true_pose is not None:
-            m.set_pose(true_pose)
-        elif self.index > 0:
+            m.set_pose(true_pose, robot=robot)
+        elif self.stops[robot] > 0:
             raise ValueError("known-poses mode needs a pose for every scan")
         if found is None:
             found = self.detector.detect(self.angles, self.detected_part(scan.intensity_v), self.cfg.scan.circular)
-        pose_before = m.pose
+        pose_before = m.pose_of(robot)
         n_nis = len(m.nis)
         n_found = len(m.relocalisations)
         obs = [Observation(d.type, d.range_m, d.azimuth_rad, d.covariance, d.posterior,
                            d.radius_m if d.type == "cylinder" else None) for d in found]
-        ids = m.update(obs)
+        ids = m.update(obs, robot=robot)
         landmarks = m.estimates(confirmed_only=False) if with_map else None
         radius = {lm.id: lm.radius_m for lm in m.landmarks if lm.type == "cylinder"}
         detections = [MappedDetection(d.type, d.range_m, d.azimuth_rad, d.covariance, d.posterior, i,
@@ -175,15 +186,17 @@ class Session:
                       for d, i in zip(found, ids)]
         nees = None
         if true_pose is not None and m.mode != "known":
-            e = np.asarray(true_pose, float) - m.pose
+            e = np.asarray(true_pose, float) - m.pose_of(robot)
             e[2] = wrap(e[2])
-            cov = m.pose_covariance
+            cov = m.pose_covariance_of(robot)
             nees = float(e @ np.linalg.solve(cov, e)) if np.linalg.det(cov) > 1e-30 else None
-        step = Step(self.index, time_s, odometry, m.pose, m.pose_covariance,
+        step = Step(self.index, time_s, odometry, m.pose_of(robot), m.pose_covariance_of(robot),
                     None if true_pose is None else np.asarray(true_pose, float), scan, detections,
                     landmarks, list(m.nis[n_nis:]), nees, pose_before,
-                    None if m.mode != "localize" else "relocalised" if len(m.relocalisations) > n_found else m.status)
+                    None if m.mode != "localize" else "relocalised" if len(m.relocalisations) > n_found else m.status,
+                    robot)
         self.index += 1
+        self.stops[robot] += 1
         return step
 
 
@@ -218,10 +231,12 @@ def _position(pose, d: RoomDetection, offset_m) -> np.ndarray:
 
 
 # -- running and replaying -----------------------------------------------------------------------
-def _scan_record(step: Step, plan_: ScanPlan, odometry_pose=None) -> dict:
+def _scan_record(step: Step, plan_: ScanPlan, odometry_pose=None, robots: bool = False) -> dict:
+    """``robots``: a session of a ``robots:`` config, whose records name their robot."""
     from .sessionlog import encode_mv
 
-    return {"record": "scan", "index": step.index, "time_s": round(step.time_s, 6),
+    return {"record": "scan", "index": step.index, **({"robot": step.robot} if robots else {}),
+            "time_s": round(step.time_s, 6),
             "odometry": [float(v) for v in step.odometry],
             "odometry_pose": None if odometry_pose is None else [float(v) for v in odometry_pose],
             "true_pose": None if step.true_pose is None else [float(v) for v in step.true_pose],
@@ -264,7 +279,8 @@ def header_record(cfg: SessionConfig, rig_info, seed: int, detector: Detector | 
             "rig": {"name": rig_info.name, "version": rig_info.version, "n_sensors": rig_info.n_sensors,
                     "separation_m": rig_info.separation_m, "table_offset_m": list(rig_info.table_offset_m)},
             "references": [{"surface": rs.surface, "sha256": rs.sha256, "name": Path(rs.path).name} for rs in sets],
-            "detector_levels": None if detector is None else detector.levels()}
+            "detector_levels": None if detector is None else detector.levels(),
+            **({"robots": [{"start_pose": [float(v) for v in p.start_pose]} for p in cfg.robots]} if cfg.robots else {})}
 
 
 def table_poses(cfg: SessionConfig, robot_poses) -> np.ndarray:
@@ -312,6 +328,8 @@ def session_metrics(cfg: SessionConfig, detector: Detector, steps: list[Step]) -
     m["pose_nees_mean"] = float(np.mean(nees)) if nees else None
     err = [float(np.hypot(*(s.pose[:2] - s.true_pose[:2]))) * 100 for s in steps if s.true_pose is not None]
     m["mean_pose_error_cm"] = float(np.mean(err)) if err else None
+    if len(cfg.robots) > 1:
+        _robot_metrics(m, cfg, steps)
     if cfg.mode == "localize":
         m["relocalised_at"] = [s.index for s in steps if s.localisation == "relocalised"]
         m["lost_at_end"] = steps[-1].localisation == "lost"
@@ -326,17 +344,70 @@ def session_metrics(cfg: SessionConfig, detector: Detector, steps: list[Step]) -
     return m
 
 
+def _robot_metrics(m: dict, cfg: SessionConfig, steps: list[Step]) -> None:
+    """Several robots: each one's final and mean pose errors (``..._per_robot``, in robot
+    order); ``final_pose_error_cm`` and ``final_heading_error_deg`` become the worst robot's."""
+    final, heading, mean = [], [], []
+    for k in range(len(cfg.robots)):
+        mine = [s for s in steps if s.robot == k and s.true_pose is not None]
+        if not mine:
+            final.append(None), heading.append(None), mean.append(None)
+            continue
+        last = mine[-1]
+        final.append(float(np.hypot(*(last.pose[:2] - last.true_pose[:2]))) * 100)
+        heading.append(abs(math.degrees(wrap(last.pose[2] - last.true_pose[2]))))
+        mean.append(float(np.mean([np.hypot(*(s.pose[:2] - s.true_pose[:2])) for s in mine])) * 100)
+    m["robots"] = len(cfg.robots)
+    m["final_pose_error_cm_per_robot"] = final
+    m["final_heading_error_deg_per_robot"] = heading
+    m["mean_pose_error_cm_per_robot"] = mean
+    known = [v for v in final if v is not None]
+    if known:
+        m["final_pose_error_cm"] = max(known)
+        m["final_heading_error_deg"] = max(v for v in heading if v is not None)
+        m["final_pose_error_is"] = "the worst robot's (position and heading each)"
+
+
 def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | None = None, progress=None,
         on_step=None) -> tuple[list[Step], Detector]:
     """Drive the planned session on ``rig``, logging every scan as it completes. Returns the
     steps, all but the last slim (:meth:`Step.slim`; ``on_step`` sees each whole), and the
     detector (made from ``cfg`` unless given). The reference datasets the config names go
-    into the log; the table's offset is the one the rig reports (its ID reply)."""
-    from .sessionlog import LogWriter
-    from .surfaces import embedded, read_reference_file
+    into the log; the table's offset is the one the rig reports (its ID reply).
+
+    Several robots (a ``robots:`` config): ``rig`` is robot 0's, or a list of one rig per
+    robot; given robot 0's alone, the others are the config's simulated rigs
+    (:meth:`SessionConfig.simulated_rig`), closed at the end. The robots take their stops in
+    turn (robot 0's first stop, robot 1's, ..., then their second ones), a robot whose plan
+    has ended dropping out."""
+    from .surfaces import read_reference_file
 
     # the datasets are read for the detector and for the log (a given detector without a log needs none)
     sets = [read_reference_file(r) for r in cfg.datasets] if detector is None or log_path is not None else []
+    n_robots = len(cfg.robot_plans())
+    rigs = list(rig) if isinstance(rig, (list, tuple)) else [rig]
+    if len(rigs) > n_robots:
+        raise ValueError(f"{len(rigs)} rigs for a session of {n_robots} robot(s)")
+    made = []
+    if len(rigs) < n_robots:
+        if cfg.rig is not None:
+            raise ConfigError(f"{cfg.source}: robots: a session of several robots needs a rig each: "
+                              "irmap drives simulated ones only")
+        made = [cfg.simulated_rig(robot=k) for k in range(len(rigs), n_robots)]
+        rigs += made
+    try:
+        return _run(cfg, rigs, log_path, sets, detector, progress, on_step)
+    finally:
+        for r in made:
+            r.close()
+
+
+def _run(cfg: SessionConfig, rigs: list, log_path: Path | None, sets, detector: Detector | None, progress,
+         on_step) -> tuple[list[Step], Detector]:
+    from .sessionlog import LogWriter
+    from .surfaces import embedded
+
+    rig = rigs[0]
     if rig.info.n_sensors != cfg.n_sensors:
         raise ConfigError(f"{cfg.source}: robot.sensors: the config says {cfg.n_sensors}, the rig "
                           f"({rig.info.name}) reports {rig.info.n_sensors}")
@@ -345,34 +416,35 @@ def run(cfg: SessionConfig, rig, log_path: Path | None, detector: Detector | Non
     if offset != tuple(cfg.table_offset_m):
         cfg = dataclasses.replace(cfg, table_offset_m=offset)
     session = Session(cfg, detector)
-    moves = plan(cfg)
+    moves = [plan(cfg, k) for k in range(len(rigs))]
+    order = [(k, i) for i in range(max(len(mv) for mv in moves) + 1) for k in range(len(rigs)) if i <= len(moves[k])]
     sp = cfg.scan
     steps: list[Step] = []
     writer = LogWriter(log_path) if log_path is not None else None
     t0 = time.perf_counter()
-    odo_pose = cfg.start_pose.copy()         # dead reckoning: lets a replay bridge a lost scan
+    odo_pose = [p.start_pose.copy() for p in cfg.robot_plans()]     # dead reckoning: lets a replay bridge a lost scan
     with one_blas_thread():
         try:
             if writer:
                 writer.write(header_record(cfg, rig.info, cfg.seed, detector, sets), sync=True)
                 for rs in sets:
                     writer.write(embedded(rs), sync=True)
-            for k in range(len(moves) + 1):
-                odo = np.zeros(3) if k == 0 else rig.drive(moves[k - 1])
-                odo_pose = compose(odo_pose, odo)
-                reading = rig.scan(sp.start_mdeg, sp.step_mdeg, sp.count)
-                truth = getattr(rig, "true_pose", None)
-                step = session.step(odo, reading, truth, time.perf_counter() - t0)
+            for n, (r, k) in enumerate(order):
+                odo = np.zeros(3) if k == 0 else rigs[r].drive(moves[r][k - 1])
+                odo_pose[r] = compose(odo_pose[r], odo)
+                reading = rigs[r].scan(sp.start_mdeg, sp.step_mdeg, sp.count)
+                truth = getattr(rigs[r], "true_pose", None)
+                step = session.step(odo, reading, truth, time.perf_counter() - t0, robot=r)
                 if steps:
                     steps[-1] = steps[-1].slim()
                 steps.append(step)
                 if writer:
-                    writer.write(_scan_record(step, sp, odo_pose), sync=True)
+                    writer.write(_scan_record(step, sp, odo_pose[r], bool(cfg.robots)), sync=True)
                     writer.write(_detections_record(step))
                 if on_step:
                     on_step(step)
                 if progress:
-                    progress(k + 1, len(moves) + 1, "session")
+                    progress(n + 1, len(order), "session")
             if writer:
                 writer.write({"record": "end", "steps": len(steps)}, sync=True)
         finally:
@@ -482,22 +554,29 @@ def _references_records(reader):
 
 def _replayed(cfg: SessionConfig, session: Session, detected, with_map: bool):
     """The session's steps from the logged scans and their detections, lost scans bridged;
-    ``with_map``: as :meth:`Session.step`'s."""
-    last, last_pose = None, None
-    for (index, reading, odo, true_pose, time_s, here), found in detected:
+    ``with_map``: as :meth:`Session.step`'s. With several robots, a gap in the indices may be
+    any robot's lost scan: each robot bridges its next scan after one with its own
+    dead-reckoned poses."""
+    starts = [p.start_pose for p in cfg.robot_plans()]
+    last = None
+    last_pose: list = [None] * len(starts)
+    bridge = [False] * len(starts)
+    for (index, reading, odo, true_pose, time_s, here, robot), found in detected:
         moved = None
-        gap = index != (0 if last is None else last + 1)
-        if gap and here is not None:
+        if index != (0 if last is None else last + 1):
+            bridge = [True] * len(starts)
+        if bridge[robot] and here is not None:
             # scans were lost before this one: bridge them with the dead-reckoned poses
-            odo = between(cfg.start_pose if last_pose is None else last_pose, here)
+            odo = between(starts[robot] if last_pose[robot] is None else last_pose[robot], here)
             moved = True
-        last, last_pose = index, here
-        yield session.step(odo, reading, true_pose, time_s, moved, found, with_map)
+        bridge[robot] = False
+        last, last_pose[robot] = index, here
+        yield session.step(odo, reading, true_pose, time_s, moved, found, with_map, robot)
 
 
 def _scan_items(reader, cfg: SessionConfig, log_path):
     """The log's scan records as (index, reading, odometry, true pose, time, dead-reckoned
-    pose), streamed, in strictly increasing index. A record that fails its checks
+    pose, robot), streamed, in strictly increasing index. A record that fails its checks
     (:func:`~irmap.sessionlog.parse_scan`), or whose index repeats or goes back (a duplicated
     line would otherwise be fused twice), is added to ``reader.skipped`` with its line and
     the reason, like a damaged line."""
@@ -517,9 +596,13 @@ def _scan_items(reader, cfg: SessionConfig, log_path):
             reader.skipped.append(Skipped(line, offset, f"scan {scan.index} {what} scan {last}: "
                                                         "a scan index must increase"))
             continue
+        if scan.robot >= len(cfg.robot_plans()):
+            reader.skipped.append(Skipped(line, offset, f"scan {scan.index}: robot {scan.robot}, the session has "
+                                                        f"{len(cfg.robot_plans())} (its config's robots:)"))
+            continue
         if (scan.start_mdeg, scan.step_mdeg, scan.count) != (cfg.scan.start_mdeg, cfg.scan.step_mdeg, cfg.scan.count):
             raise ConfigError(f"{log_path}: scan {scan.index} has other table angles than the session's scan settings")
         last = scan.index
         angles = scan_angles_rad(scan.start_mdeg, scan.step_mdeg, scan.count)
         yield (scan.index, ScanReading(angles, scan.mean_v, scan.std_v), scan.odometry, scan.true_pose, scan.time_s,
-               scan.odometry_pose)
+               scan.odometry_pose, scan.robot)

@@ -54,6 +54,7 @@ MAX_TIME_S = 1e9                  # about 30 years
 MAX_COUNT = 360000                # readings in a scan (one per millidegree)
 MAX_START_MDEG = 360000           # a table angle, either way
 MAX_STEP_MDEG = 360000
+MAX_ROBOT = 999                   # a robot's index in a session of several
 
 
 class LogError(ValueError):
@@ -256,7 +257,8 @@ class ScanRecord:
 
     index : 0, 1, ...; time_s : session time; odometry : (3,) (dx_m, dy_m, dtheta_rad) since
     the previous stop, robot frame; odometry_pose, true_pose : (3,) world frame, or None;
-    start_mdeg, step_mdeg, count : the table angles; mean_v, std_v : (n_sensors, count) volts
+    start_mdeg, step_mdeg, count : the table angles; mean_v, std_v : (n_sensors, count) volts;
+    robot : which robot scanned (0 when the record does not say: a session of one robot)
     """
 
     index: int
@@ -269,6 +271,7 @@ class ScanRecord:
     count: int
     mean_v: np.ndarray
     std_v: np.ndarray
+    robot: int = 0
 
 
 def _int(rec: dict, key: str, lo: int, hi: int) -> int:
@@ -301,6 +304,7 @@ def parse_scan(rec: dict, n_sensors: int) -> ScanRecord:
     angles within a turn) and the readings' count. Raises :class:`RecordError` naming the
     first field that fails."""
     index = _int(rec, "index", 0, MAX_INDEX)
+    robot = _int(rec, "robot", 0, MAX_ROBOT) if "robot" in rec else 0
     n = _int(rec, "n_sensors", 1, 2)
     if n != n_sensors:
         raise RecordError(f"n_sensors: {n} sensor(s), the session has {n_sensors}")
@@ -322,7 +326,7 @@ def parse_scan(rec: dict, n_sensors: int) -> ScanRecord:
         raise RecordError(f"time_s: expected seconds in 0..{MAX_TIME_S:g}, got {_short(t)}")
     return ScanRecord(index, float(t), _triple(rec, "odometry", MAX_MOVE_M, False),
                       _triple(rec, "odometry_pose", MAX_POSITION_M, True), _triple(rec, "true_pose", MAX_POSITION_M, True),
-                      start, step, count, readings[0], readings[1])
+                      start, step, count, readings[0], readings[1], robot)
 
 
 @dataclass

@@ -12,7 +12,8 @@ Entities (paths are the constants below):
   convention), so a static ``Transform3D(scale=[1, -1, 1])`` on ``world`` turns the map y-up;
   the data stay in world coordinates (only the viewer's hover read-out of root coordinates
   shows y negated). Ground truth under ``world/truth`` (static); the robot's path, pose and
-  95 % pose ellipse under ``world/robot``; the map under ``world/landmarks`` (walls as
+  95 % pose ellipse under ``world/robot``, and in a session of several robots robot k's
+  (k >= 1) under ``world/robot/k`` (:func:`robot_entities`); the map under ``world/landmarks`` (walls as
   segments over their extent, points by type, cylinders as circles, 95 % ellipses); this
   scan's detections under ``world/detections`` (points and rays from the table's axis).
 - ``scan/...``, one scan: intensity (V, up) against table angle (rad, right), a line per
@@ -42,7 +43,7 @@ from .mapper import LANDMARK_TYPES, LandmarkEstimate
 from .session import MappedDetection, Step
 from .truth import Truth
 
-__all__ = ["open_recording", "session_blueprint", "SessionView", "ENTITIES", "TIMELINES", "LANDMARK_SERIES",
+__all__ = ["open_recording", "session_blueprint", "SessionView", "ENTITIES", "robot_entities", "TIMELINES", "LANDMARK_SERIES",
            "NIS_BOUND_95", "NEES_BOUND_95", "landmark_arrays", "landmark_counts", "detection_arrays", "scan_strips"]
 
 log = logging.getLogger("irmap.viewer")
@@ -77,6 +78,17 @@ ENTITIES = {
     "nees": "plots/nees",
 }
 _E = ENTITIES
+_ROBOT_KEYS = ("path", "pose", "pose_covariance", "true_path", "true_pose")
+
+
+def robot_entities(robot: int) -> dict:
+    """The entity paths of ``robot``'s path, pose, pose ellipse, true path and true pose:
+    robot 0's are :data:`ENTITIES`' (``world/robot/path``, ...), robot k's are under
+    ``world/robot/k`` (``world/robot/1/path``, ...)."""
+    if robot == 0:
+        return {k: _E[k] for k in _ROBOT_KEYS}
+    return {k: f"world/robot/{robot}/{_E[k].rsplit('/', 1)[1]}" for k in _ROBOT_KEYS}
+
 _FLIP_Y = rr.Transform3D(scale=[1.0, -1.0, 1.0])
 _SENSOR_COLORS = {"centre": (60, 60, 60), "left": (200, 30, 30), "right": (30, 30, 200)}
 _TENTATIVE_ALPHA = 110
@@ -241,6 +253,7 @@ class SessionView:
         self.probability = float(probability)
         self._k = k_sigma(self.probability)
         self._last_point: dict[str, tuple[float, float]] = {}     # entity -> where its path got to
+        self._points: dict[str, list] = {}       # robot k >= 1: entity -> its whole path so far
         self._steps = 0
         self._scan_axes_logged = False
         self._log_static()
@@ -295,21 +308,35 @@ class SessionView:
 
     def _log_robot(self, step: Step) -> None:
         rec = self.rec
+        e = robot_entities(int(step.robot))
+        label = "robot" if step.robot == 0 else f"robot {step.robot}"
         x, y, th = (float(v) for v in step.pose)
-        # the path grows by one segment a step (the blueprint shows them all up to the cursor),
-        # so a long session costs the same per step
-        self._log_segment(_E["path"], (x, y), PATH_COLOR, 0.006)
-        rec.log(_E["pose"], rr.Arrows2D(origins=[[x, y]], vectors=[[_ARROW_M * np.cos(th), _ARROW_M * np.sin(th)]],
-                                        colors=[PATH_COLOR], radii=0.012, labels=["robot"]))
+        # robot 0's path grows by one segment a step (the blueprint shows them all up to the
+        # cursor), so a long session costs the same per step; the other robots' are logged
+        # whole each step, which needs no entry in the blueprint
+        self._log_path(step.robot, e["path"], (x, y), PATH_COLOR, 0.006)
+        rec.log(e["pose"], rr.Arrows2D(origins=[[x, y]], vectors=[[_ARROW_M * np.cos(th), _ARROW_M * np.sin(th)]],
+                                        colors=[PATH_COLOR], radii=0.012, labels=[label]))
         cov = np.asarray(step.pose_covariance, dtype=float)[:2, :2]
-        rec.log(_E["pose_covariance"], rr.LineStrips2D(ellipses_m([[x, y]], [cov], self._k).astype(np.float32),
+        rec.log(e["pose_covariance"], rr.LineStrips2D(ellipses_m([[x, y]], [cov], self._k).astype(np.float32),
                                                        colors=[PATH_COLOR], radii=0.003))
         if step.true_pose is not None:
             tx, ty, tth = (float(v) for v in step.true_pose)
-            self._log_segment(_E["true_path"], (tx, ty), TRUE_PATH_COLOR, 0.004)
-            rec.log(_E["true_pose"], rr.Arrows2D(origins=[[tx, ty]],
-                                                 vectors=[[_ARROW_M * np.cos(tth), _ARROW_M * np.sin(tth)]],
-                                                 colors=[TRUE_PATH_COLOR], radii=0.008, labels=["true"]))
+            self._log_path(step.robot, e["true_path"], (tx, ty), TRUE_PATH_COLOR, 0.004)
+            rec.log(e["true_pose"], rr.Arrows2D(origins=[[tx, ty]],
+                                                vectors=[[_ARROW_M * np.cos(tth), _ARROW_M * np.sin(tth)]],
+                                                colors=[TRUE_PATH_COLOR], radii=0.008,
+                                                labels=["true" if step.robot == 0 else f"true {step.robot}"]))
+
+    def _log_path(self, robot: int, entity: str, xy, color, radius: float) -> None:
+        """Robot 0's path: a segment (:meth:`_log_segment`); another robot's: the whole path."""
+        if robot == 0:
+            self._log_segment(entity, xy, color, radius)
+            return
+        pts = self._points.setdefault(entity, [])
+        pts.append(xy)
+        self.rec.log(entity, rr.LineStrips2D([np.array(pts if len(pts) > 1 else pts * 2, dtype=np.float32)],
+                                             colors=[color], radii=radius))
 
     def _log_segment(self, entity: str, xy, color, radius: float) -> None:
         """From the path's previous point to ``xy``; the first step logs the point."""

@@ -467,22 +467,32 @@ def test_a_drive_at_v_omega_dt_moves_along_the_arc():
         Mapper("slam").move((0.1, 0.0, 0.0))
 
 
-def test_a_duplicate_that_the_old_mapper_made_is_not_made():
-    """Three corners 20 cm apart seen with 5 cm range noise: one by one, a detection of the
-    middle corner could take a neighbour's landmark and leave its own to start a duplicate;
-    assigned per scan, every corner is one landmark."""
-    rng = np.random.default_rng(11)
-    truth = np.array([(2.0, -0.2), (2.0, 0.0), (2.0, 0.2)])
+@pytest.mark.parametrize("seed", [21, 69])
+def test_a_duplicate_that_the_detection_by_detection_mapper_made_is_not_made(seed):
+    """A corner mapped alone, then seen in every scan with a second one 10 cm beside it
+    (listed first), 5 cm range noise: the mapper before this one, associating detection by
+    detection, let the neighbour's detection pull the landmark off and the corner's own start
+    a second one: two landmarks within 6 cm of the corner, on these seeds. Assigned per scan,
+    the corner keeps its landmark; the neighbour, too close to tell apart at this noise, is
+    left unused."""
+    a, b = np.array([2.0, 0.0]), np.array([2.0, 0.1])
     r = np.diag([0.05 ** 2, math.radians(1.0) ** 2])
+    rng = np.random.default_rng(seed)
     m = Mapper("known")
-    for k in range(40):
-        pose = (0.02 * k, 0.0, 0.0)
-        m.set_pose(pose)
-        m.update([Observation("point", *(mm.point_h(pose, p) + rng.normal(0, [0.05, math.radians(1.0)])), r)
-                  for p in truth])
+    pose = (0.0, 0.0, 0.0)
+    m.set_pose(pose)
+
+    def seen(p):
+        z = mm.point_h(pose, p) + rng.normal(0, [0.05, math.radians(1.0)])
+        return Observation("point", z[0], z[1], r)
+
+    for _ in range(3):
+        m.update([seen(a)])
+    for _ in range(30):
+        m.update([seen(b), seen(a)])
     est = m.estimates()
-    assert len(est) == 3
-    assert sorted(np.round([e.mean[1] for e in est], 1)) == [-0.2, 0.0, 0.2]
+    assert len(est) == 1 and np.hypot(*(est[0].mean - a)) < 0.02
+    assert m.unused >= 25
 
 
 def _saved_room():

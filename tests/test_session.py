@@ -575,3 +575,141 @@ def test_a_session_localises_in_the_map_of_another_and_its_log_replays_with_the_
     assert cfg.mode == "localize" and len(cfg.saved_map) == len(kept)
     final_cm = float(np.hypot(*(steps[-1].pose[:2] - steps[-1].true_pose[:2]))) * 100
     assert final_cm == pytest.approx(metrics["final_pose_error_cm"], abs=1e-6)
+
+
+# -- two robots in one room ---------------------------------------------------------------------
+TWO = default_config_path("two_robots.yaml")
+ONE_ROBOT = "robots=[{start: {position_cm: [40, 40], heading_deg: 0}, trajectory: {waypoints_cm: [[200, 40]], step_cm: 15}}]"
+
+
+def test_the_two_robots_config_has_two_starts_and_two_trajectories():
+    cfg = load_session(TWO)
+    starts = [p.start_pose for p in cfg.robot_plans()]
+    assert len(starts) == 2 and np.allclose(starts[0], [0.4, 0.4, 0]) and np.allclose(starts[1], [3.6, 2.6, math.pi])
+    for k, p in enumerate(cfg.robot_plans()):
+        assert np.array_equal(cfg.simulated_rig(robot=k).true_pose, p.start_pose)
+        pose = p.start_pose
+        for u in plan(cfg, k):
+            pose = compose(pose, u)
+        assert np.allclose(pose[:2], p.waypoints_m[-1], atol=1e-5)
+    one = load_session(ROOM)
+    assert one.robots == () and len(one.robot_plans()) == 1 and np.array_equal(one.robot_plans()[0].start_pose,
+                                                                               one.start_pose)
+
+
+@pytest.mark.parametrize("config,overrides,words", [
+    (TWO, ["robots=[]"], ["robots: expected a list of {start, trajectory}"]),
+    (TWO, ["robots=[5]"], ["robots[0]: expected a mapping"]),
+    (TWO, ["robots=[{start: {position_cm: [40, 40], heading_deg: 0}}]"], ["robots[0].trajectory: missing"]),
+    (TWO, [ONE_ROBOT.replace("heading_deg", "heading")], ["robots[0].start.heading_deg: missing"]),
+    (TWO, [ONE_ROBOT.replace("[[200, 40]]", "[[270, 140]]")], ["robots[0].trajectory.waypoints_cm[0]",
+                                                               "(270, 140) cm is unreachable"]),
+    (TWO, [ONE_ROBOT[:-2] + ", name: a}]"], ["robots[0].name: unknown key"]),
+    (ROOM, [ONE_ROBOT], ["robot.start: not with robots"]),
+])
+def test_a_bad_robots_entry_is_one_line_naming_the_key(config, overrides, words):
+    with pytest.raises(ConfigError) as exc:
+        load_session(config, overrides)
+    text = str(exc.value)
+    assert "\n" not in text and text.startswith(str(config))
+    for w in words:
+        assert w in text
+
+
+def no_duplicates(landmarks):
+    """No two confirmed landmarks of a type at one place (points within 10 cm; walls within 5 cm and 5 deg)."""
+    lms = [lm for lm in landmarks if lm.confirmed]
+    for i, a in enumerate(lms):
+        for b in lms[i + 1:]:
+            if a.type != b.type:
+                continue
+            if a.type == "plane":
+                assert not (abs(a.mean[0] - b.mean[0]) < 0.05 and abs(math.remainder(a.mean[1] - b.mean[1], 2 * math.pi))
+                            < math.radians(5)), (a, b)
+            else:
+                assert np.hypot(*(a.mean[:2] - b.mean[:2])) > 0.10, (a, b)
+
+
+@pytest.fixture(scope="module")
+def two(detector, tmp_path_factory):
+    """The whole two-robot session, seed 0, live, viewed into an .rrd: (config, steps, log, rrd)."""
+    from irmap.viewer import SessionView, open_recording
+
+    base = tmp_path_factory.mktemp("two")
+    cfg = load_session(TWO, ["seed=0"])
+    rec = open_recording("irmap-test", recording_id="two-robots", save=base / "session.rrd")
+    view = SessionView(rec, cfg.table_offset_m)
+    steps, _ = run(cfg, cfg.simulated_rig(), base / "session.jsonl", detector, on_step=view.log_step)
+    rec.disconnect()
+    return cfg, steps, base / "session.jsonl", base / "session.rrd"
+
+
+def test_two_robots_map_one_room_as_well_as_one_robot(two, detector):
+    cfg, steps, _, _ = two
+    lengths = [len(plan(cfg, k)) + 1 for k in range(2)]
+    assert [s.robot for s in steps[:4]] == [0, 1, 0, 1] and [s.index for s in steps] == list(range(sum(lengths)))
+    assert [sum(s.robot == k for s in steps) for k in range(2)] == lengths
+    m = session_metrics(cfg, detector, steps)
+    one_cfg = load_session(ROOM, ["seed=0"])
+    one_steps, _ = run(one_cfg, one_cfg.simulated_rig(), None, detector)
+    one = session_metrics(one_cfg, detector, one_steps)
+    no_duplicates(steps[-1].landmarks)
+    assert m["features_in_reach"] >= one["features_in_reach"]
+    assert m["recall"] >= one["recall"] and m["precision"] >= one["precision"]
+    assert m["point_rmse_cm"] <= one["point_rmse_cm"] and m["wall_rho_mae_cm"] <= one["wall_rho_mae_cm"]
+    assert m["robots"] == 2 and len(m["final_pose_error_cm_per_robot"]) == 2
+    assert m["final_pose_error_cm"] == max(m["final_pose_error_cm_per_robot"]) < 3.0
+    for k in range(2):
+        last = [s for s in steps if s.robot == k][-1]
+        assert m["final_pose_error_cm_per_robot"][k] == pytest.approx(np.hypot(*(last.pose[:2] - last.true_pose[:2])) * 100)
+
+
+def test_a_two_robot_log_names_each_scans_robot_and_replays_to_the_same_map(two, detector):
+    from irmap.sessionlog import LogReader
+
+    cfg, steps, log, _ = two
+    reader = LogReader(log)
+    assert [r["start_pose"] for r in reader.header["robots"]] == [list(p.start_pose) for p in cfg.robot_plans()]
+    scans = [r for r in reader.records() if r["record"] == "scan"]
+    assert [r["robot"] for r in scans] == [s.robot for s in steps]
+    rcfg, again, _, skipped = replay(log, detector=detector)
+    assert skipped == [] and len(rcfg.robots) == 2
+    assert [s.robot for s in again] == [s.robot for s in steps]
+    same_maps(steps[-1].landmarks, again[-1].landmarks)
+    assert np.array_equal(steps[-1].pose, again[-1].pose)
+
+
+def test_a_one_robot_log_has_no_robot_field_and_reads_as_robot_0(live):
+    from irmap.sessionlog import LogReader
+
+    reader = LogReader(live[1])
+    assert "robots" not in reader.header
+    assert all("robot" not in r for r in reader.records() if r["record"] == "scan")
+    assert all(s.robot == 0 for s in live[0])
+
+
+def test_a_lost_scan_of_one_robot_is_bridged_with_its_own_dead_reckoning(two, detector, tmp_path):
+    cfg, steps, log, _ = two
+    data = log.read_bytes()
+    lines = data.splitlines(keepends=True)
+    index, line, _, _ = scan_lines(data)[5]
+    assert index == 5 and steps[5].robot == 1          # robot 1's third scan
+    (tmp_path / "lost.jsonl").write_bytes(b"".join(lines[:line - 1] + lines[line:]))
+    _, again, _, skipped = replay(tmp_path / "lost.jsonl", detector=detector)
+    assert skipped == [] and len(again) == len(steps) - 1
+    for k in range(2):
+        a, b = [s for s in steps if s.robot == k][-1], [s for s in again if s.robot == k][-1]
+        assert np.hypot(*(a.pose[:2] - b.pose[:2])) < 0.02
+
+
+def test_rerun_shows_each_robots_path_as_its_own_entity(two):
+    from rerun.chunk import RrdReader
+
+    from irmap.viewer import robot_entities
+
+    _, steps, _, rrd = two
+    seen = {ch.entity_path for ch in RrdReader(rrd).stream().to_chunks()}
+    assert robot_entities(0)["path"] == "world/robot/path" and robot_entities(1)["path"] == "world/robot/1/path"
+    for k in range(2):
+        for name in ("path", "pose", "pose_covariance", "true_path", "true_pose"):
+            assert "/" + robot_entities(k)[name] in seen, (k, name)
