@@ -226,7 +226,9 @@ def parse_json(text: str, path: str) -> list[LandmarkEstimate]:
     if doc.get("version") != 1:
         raise DatasetError(f"{path}: feature map version {doc.get('version')!r}; this irmap reads 1")
     out = []
-    items = doc.get("landmarks", [])
+    if "landmarks" not in doc:
+        raise DatasetError(f"{path}: no landmarks list (an empty map is \"landmarks\": [])")
+    items = doc["landmarks"]
     if not isinstance(items, list):
         raise DatasetError(f"{path}: landmarks: expected a list")
     for i, item in enumerate(items):

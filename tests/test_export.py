@@ -92,3 +92,15 @@ def test_absurd_landmarks_are_refused_naming_them(change, message):
     change(landmarks)
     with pytest.raises(DatasetError, match="^map: " + message):
         check_landmarks(landmarks, "map")
+
+
+def test_a_map_file_without_a_landmarks_list_is_refused_and_an_empty_one_read(tmp_path):
+    from irmap.dataset import DatasetError
+    from irmap.export import read_json
+
+    head = {"format": "irmap-feature-map", "version": 1, "frame": "map"}
+    (tmp_path / "none.json").write_text(json.dumps(head))
+    with pytest.raises(DatasetError, match=r"none\.json: no landmarks list"):
+        read_json(tmp_path / "none.json")
+    (tmp_path / "empty.json").write_text(json.dumps({**head, "landmarks": []}))
+    assert read_json(tmp_path / "empty.json") == []
