@@ -178,6 +178,17 @@ def apply_overrides(raw: dict, overrides: list[str] | None, where: str) -> dict:
     return out
 
 
+def _trajectory(owner: Section, replaying: bool) -> tuple[np.ndarray, float]:
+    """``trajectory``'s waypoints (n, 2) in metres and step; none for a replayed log without it."""
+    if replaying and not owner.has("trajectory"):
+        return np.zeros((0, 2)), 1.0
+    t = owner.section("trajectory")
+    waypoints = np.array(t.points("waypoints_cm", minimum=1))
+    step = t.length("step_cm", minimum=1.0)
+    t.done()
+    return waypoints, step
+
+
 def _saved_map(m: Section, mode: str, base: Path, files: dict | None, texts: dict, files_where: str) -> tuple:
     """The landmarks of ``mapping.map`` (localize: the map to localise in; required) or
     ``mapping.prior_map`` (slam: the map to start from), a ``map.json``, a relative path looked
@@ -302,13 +313,8 @@ def session_config(data: dict, where: str, base: Path, files: dict | None = None
     r.done()
     if robots:
         waypoints, step = robots[0].waypoints_m, robots[0].step_m
-    elif replaying and not root.has("trajectory"):
-        waypoints, step = np.zeros((0, 2)), 1.0
     else:
-        t = root.section("trajectory")
-        waypoints = np.array(t.points("waypoints_cm", minimum=1))
-        step = t.length("step_cm", minimum=1.0)
-        t.done()
+        waypoints, step = _trajectory(root, replaying)
     scan = _scan_plan(root.section("scan"))
     odometry = OdometryNoise.from_section(root.section("odometry"))
     ref = root.section("references")
@@ -391,13 +397,7 @@ def _robots(root: Section, where: str, replaying: bool) -> list[RobotPlan]:
             raise root.error(f"robots[{k}]", f"expected a mapping with start and trajectory, got {item!r}")
         rb = Section(item, where, f"robots[{k}]")
         start = _start(rb.section("start"))
-        if replaying and not rb.has("trajectory"):
-            waypoints, step = np.zeros((0, 2)), 1.0
-        else:
-            t = rb.section("trajectory")
-            waypoints = np.array(t.points("waypoints_cm", minimum=1))
-            step = t.length("step_cm", minimum=1.0)
-            t.done()
+        waypoints, step = _trajectory(rb, replaying)
         rb.done()
         out.append(RobotPlan(start, waypoints, step))
     return out

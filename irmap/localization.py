@@ -35,7 +35,7 @@ import numpy as np
 from irmap_robot.geometry import compose, wrap
 
 from .association import gate_value
-from .landmarks import LandmarkEstimate, Observation, compatible, is_wall, model
+from .landmarks import LANDMARK_TYPES, LandmarkEstimate, Observation, compatible, is_wall, model
 
 __all__ = ["PoseCandidate", "global_pose", "local_map", "pose_inliers"]
 
@@ -62,7 +62,7 @@ def local_map(scans, offset_m=(0.0, 0.0), radius_m: float = 0.048) -> list[tuple
     out = []
     for rel, obs in scans:
         for o in obs:
-            if o.type not in compatible_types() or not (math.isfinite(o.range_m) and math.isfinite(o.azimuth_rad)):
+            if o.type not in LANDMARK_TYPES or not (math.isfinite(o.range_m) and math.isfinite(o.azimuth_rad)):
                 continue
             m = model(o.type)
             rad = (radius_m if o.radius_m is None else o.radius_m) if o.type == "cylinder" else 0.0
@@ -73,10 +73,6 @@ def local_map(scans, offset_m=(0.0, 0.0), radius_m: float = 0.048) -> list[tuple
             foot = s[:2] + o.range_m * np.array([math.cos(a), math.sin(a)]) if is_wall(o.type) else mean
             out.append((o.type, mean, cov, foot))
     return out
-
-
-def compatible_types() -> tuple[str, ...]:
-    return ("plane", "corner", "edge", "cylinder", "point")
 
 
 def _two_point_pose(a, b, p, q) -> np.ndarray:

@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from irmap_robot.geometry import compose, compose_jacobians, velocity_increment, wrap
+from irmap_robot.geometry import between, compose, compose_jacobians, velocity_increment, wrap
 
 from .association import assign, gate_value
 from .cleaning import Cleaning, clean
@@ -391,6 +391,8 @@ class Mapper:
     def _absent(self, lms: list[_Landmark], zhat: np.ndarray, matched: set, robot: int) -> None:
         """Saved cylinders this scan should have seen and did not: their misses grow, and one
         missed ``gone_after`` scans in a row is dropped (see the class's parameters)."""
+        if not any(lm.saved and lm.type == "cylinder" for lm in lms):
+            return                           # nothing to miss: no map's walls made for nothing
         reach = float(self.reach_m["cylinder"])
         walls = [e for e in self.landmark_estimates() if e.type == "plane" and e.confirmed and e.extent_m]
         s = compose(self.pose_of(robot), (*self.offset_m, 0.0))[:2]
@@ -482,8 +484,6 @@ class Mapper:
         and (unless lost) two more than the pose tracked, from which it is at least 20 cm or
         10 deg away: a kidnapped robot's filter may go on fitting a wrong pose to the few
         features it sees, so being lost is not waited for."""
-        from irmap_robot.geometry import between
-
         from .localization import global_pose, pose_inliers
 
         now = self._odometry[robot]

@@ -259,14 +259,21 @@ def _detections_record(step: Step) -> dict:
 
 def header_record(cfg: SessionConfig, rig_info, seed: int, detector: Detector | None = None,
                   sets: list[ReferenceSet] = ()) -> dict:
-    """The session log's header: the config as mapped (with every ``detector:`` setting
-    written out, so a replay detects alike whatever irmap's defaults become), the texts of
-    the files it names, the rig's ID, the reference datasets' names and hashes (their
+    """The session log's header: the config as mapped (with every ``detector:`` setting and
+    the mapper's cleaning distances, ``prune_after`` and ``forget_after`` written out, so a
+    replay detects and maps alike whatever irmap's defaults become), the texts of the files it
+    names, the rig's ID, the reference datasets' names and hashes (their
     bytes follow in ``references`` records) and the detector's derived levels."""
     from .sessionlog import FORMAT, VERSION
 
     config = dict(cfg.raw)
     config["detector"] = dataclasses.asdict(cfg.detector)
+    # the mapper's settings written out too: map cleaning's distances (in the config's cm) and
+    # when tentative landmarks are let go, whatever irmap's defaults become
+    cleaning = {(k[:-2] + "_cm" if k.endswith("_m") else k): (round(v * 100, 9) if k.endswith("_m") else v)
+                for k, v in dataclasses.asdict(cfg.cleaning).items()}          # as the config writes them
+    config["mapping"] = {**(config.get("mapping") or {}), "prune_after": cfg.prune_after,
+                         "forget_after": cfg.forget_after, "cleaning": cleaning}
     if sets:
         # the datasets are in the log itself: a replay reads them from there, never from a path
         ref = dict(config.get("references") or {})
