@@ -516,6 +516,8 @@ def _open_view(args, cfg, out, table_offset_m):
     view = SessionView(rec, table_offset_m, cylinder_radius_m=cfg.targets.cylinder_radius_m)
     if cfg.truth is not None:
         view.log_truth(cfg.truth)
+    if cfg.saved_map:
+        view.log_saved_map(list(cfg.saved_map))
     return rec, view
 
 

@@ -14,8 +14,12 @@ Entities (paths are the constants below):
   shows y negated). Ground truth under ``world/truth`` (static); the robot's path, pose and
   95 % pose ellipse under ``world/robot``, and in a session of several robots robot k's
   (k >= 1) under ``world/robot/k`` (:func:`robot_entities`); the map under ``world/landmarks`` (walls as
-  segments over their extent, points by type, cylinders as circles, 95 % ellipses); this
-  scan's detections under ``world/detections`` (points and rays from the table's axis).
+  segments over their extent, points by type, cylinders as circles, 95 % ellipses); a saved
+  map the session started from (``mapping.map`` or ``mapping.prior_map``) under
+  ``world/saved_map``, static, in translucent violet; this scan's
+  detections under ``world/detections`` (points and rays from the table's axis).
+- ``log/localisation``, in localize mode: a line each time a robot's state changes
+  (tracking, lost, relocalised), at its step; the pose arrow's label says the state too.
 - ``scan/...``, one scan: intensity (V, up) against table angle (rad, right), a line per
   sensor, and a vertical marker at each detection's azimuth. The 2-D view keeps a 1:1 aspect,
   so radians against volts (about 4-6 rad by 0-10 V) reads without rescaling; degrees would
@@ -44,7 +48,7 @@ from .session import MappedDetection, Step
 from .truth import Truth
 
 __all__ = ["open_recording", "session_blueprint", "SessionView", "ENTITIES", "robot_entities", "TIMELINES", "LANDMARK_SERIES",
-           "NIS_BOUND_95", "NEES_BOUND_95", "landmark_arrays", "landmark_counts", "detection_arrays", "scan_strips"]
+           "NIS_BOUND_95", "NEES_BOUND_95", "SAVED_MAP_COLOR", "landmark_arrays", "landmark_counts", "detection_arrays", "scan_strips"]
 
 log = logging.getLogger("irmap.viewer")
 
@@ -67,6 +71,11 @@ ENTITIES = {
     "points": "world/landmarks/points",
     "cylinders": "world/landmarks/cylinders",
     "covariance": "world/landmarks/covariance",
+    "saved_walls": "world/saved_map/walls",
+    "saved_points": "world/saved_map/points",
+    "saved_cylinders": "world/saved_map/cylinders",
+    "saved_covariance": "world/saved_map/covariance",
+    "localisation": "log/localisation",
     "detections": "world/detections/points",
     "rays": "world/detections/rays",
     "scan": "scan",
@@ -89,6 +98,7 @@ def robot_entities(robot: int) -> dict:
         return {k: _E[k] for k in _ROBOT_KEYS}
     return {k: f"world/robot/{robot}/{_E[k].rsplit('/', 1)[1]}" for k in _ROBOT_KEYS}
 
+SAVED_MAP_COLOR = (150, 110, 190, 160)     # a saved map under the live one: violet, translucent
 _FLIP_Y = rr.Transform3D(scale=[1.0, -1.0, 1.0])
 _SENSOR_COLORS = {"centre": (60, 60, 60), "left": (200, 30, 30), "right": (30, 30, 200)}
 _TENTATIVE_ALPHA = 110
@@ -113,7 +123,8 @@ def session_blueprint() -> rrb.Blueprint:
                 rrb.Spatial2DView(name="Scan", origin="/", contents="scan/**"),
                 rrb.TimeSeriesView(name="Landmarks", origin="plots/landmarks"),
                 rrb.TimeSeriesView(name="Consistency (NIS, NEES)", origin="/", contents=["plots/nis", "plots/nees"]),
-                row_shares=[2, 1, 1],
+                rrb.TextLogView(name="Localisation", origin="log"),
+                row_shares=[2, 1, 1, 0.5],
             ),
             column_shares=[3, 2],
         ),
@@ -256,6 +267,7 @@ class SessionView:
         self._points: dict[str, list] = {}       # robot k >= 1: entity -> its whole path so far
         self._steps = 0
         self._scan_axes_logged = False
+        self._status: dict[int, str] = {}        # robot -> its localisation state at its last step
         self._log_static()
 
     # -- static --------------------------------------------------------------------------------
@@ -288,6 +300,24 @@ class SessionView:
                                                        labels=[f"true cylinder r={p.radius_m * 100:.1f} cm" for p in cyl],
                                                        show_labels=False, draw_order=0.0), static=True)
 
+    def log_saved_map(self, landmarks: list[LandmarkEstimate]) -> None:
+        """The saved map a session starts from (localize's fixed map, or SLAM's prior map),
+        static: walls over their extent, points and cylinders with their 95 % ellipses, in
+        :data:`SAVED_MAP_COLOR`, under the live map so that what the session adds or moves shows."""
+        rec = self.rec
+        a = landmark_arrays(landmarks, self.cylinder_radius_m, self.probability)
+        color = [SAVED_MAP_COLOR]
+        rec.log(_E["saved_walls"], rr.LineStrips2D(a["walls"].astype(np.float32), colors=color, radii=0.03,
+                                                   labels=[f"saved {t}" for t in a["wall_labels"]],
+                                                   show_labels=False, draw_order=1.0), static=True)
+        rec.log(_E["saved_points"], rr.Points2D(a["points"].astype(np.float32), colors=color, radii=0.045,
+                                                labels=[f"saved {t}" for t in a["point_labels"]], show_labels=False,
+                                                draw_order=1.0), static=True)
+        rec.log(_E["saved_covariance"], rr.LineStrips2D(a["ellipses"].astype(np.float32), colors=color, radii=0.002,
+                                                        draw_order=1.0), static=True)
+        rec.log(_E["saved_cylinders"], rr.LineStrips2D(a["circles"].astype(np.float32), colors=color, radii=0.012,
+                                                       draw_order=1.0), static=True)
+
     # -- per step ------------------------------------------------------------------------------
     def log_step(self, step: Step) -> None:
         """Everything of one step, at ``pose = step.index`` and ``session_time = step.time_s``."""
@@ -310,6 +340,9 @@ class SessionView:
         rec = self.rec
         e = robot_entities(int(step.robot))
         label = "robot" if step.robot == 0 else f"robot {step.robot}"
+        if step.localisation is not None:
+            label += f" ({step.localisation})"
+            self._log_localisation(step, label)
         x, y, th = (float(v) for v in step.pose)
         # robot 0's path grows by one segment a step (the blueprint shows them all up to the
         # cursor), so a long session costs the same per step; the other robots' are logged
@@ -327,6 +360,18 @@ class SessionView:
                                                 vectors=[[_ARROW_M * np.cos(tth), _ARROW_M * np.sin(tth)]],
                                                 colors=[TRUE_PATH_COLOR], radii=0.008,
                                                 labels=["true" if step.robot == 0 else f"true {step.robot}"]))
+
+    def _log_localisation(self, step: Step, label: str) -> None:
+        """A line in ``log/localisation`` when the robot's state differs from its last step's
+        (its first step's too): lost is a warning, the rest information."""
+        if self._status.get(step.robot) == step.localisation:
+            return
+        self._status[step.robot] = step.localisation
+        x, y, th = (float(v) for v in step.pose)
+        sd_cm = 100.0 * float(np.sqrt(max(np.trace(np.asarray(step.pose_covariance)[:2, :2]), 0.0)))
+        text = (f"stop {step.index}: {label}, pose ({x:.3f} m, {y:.3f} m, {np.degrees(th):.1f} deg), "
+                f"position sd {sd_cm:.1f} cm")
+        self.rec.log(_E["localisation"], rr.TextLog(text, level="WARN" if step.localisation == "lost" else "INFO"))
 
     def _log_path(self, robot: int, entity: str, xy, color, radius: float) -> None:
         """Robot 0's path: a segment (:meth:`_log_segment`); another robot's: the whole path."""

@@ -573,6 +573,16 @@ def test_a_session_localises_in_the_map_of_another_and_its_log_replays_with_the_
     saved = {lm.id: lm.mean for lm in read_json(first / "map.json")}
     kept = read_json(second / "map.json")
     assert sorted(saved) == sorted(lm.id for lm in kept)
+    # the Rerun view: the saved map static under world/saved_map, the state in log/localisation
+    from rerun.chunk import RrdReader
+
+    chunks = list(RrdReader(second / "session.rrd").stream().to_chunks())
+    saved_points = [ch.to_record_batch().column("Points2D:positions").to_pylist()[0] for ch in chunks
+                    if ch.entity_path == "/world/saved_map/points" and ch.is_static]
+    assert len(saved_points) == 1 and len(saved_points[0]) == sum(lm.type != "plane" for lm in kept)
+    lines = [t for ch in chunks if ch.entity_path == "/log/localisation"
+             for t in ch.to_record_batch().column("TextLog:text").to_pylist()]
+    assert len(lines) == 1 and lines[0][0].startswith("stop 0: robot (tracking)")
     (first / "map.json").unlink()                       # the replay needs only the log
     cfg, steps, _, _ = replay(second / "session.jsonl")
     assert cfg.mode == "localize" and len(cfg.saved_map) == len(kept)

@@ -1,6 +1,7 @@
 """The Rerun session view and the map picture: log synthetic steps, read the .rrd back with
 rerun's own reader, and check entities, rows, static vs temporal data and values."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,7 +13,8 @@ from irmap.drawing import k_sigma
 from irmap.mapper import LandmarkEstimate
 from irmap.session import MappedDetection, Step
 from irmap.truth import TruePoint, TrueWall, Truth
-from irmap.viewer import ENTITIES, LANDMARK_SERIES, NEES_BOUND_95, SessionView, open_recording, session_blueprint
+from irmap.viewer import (ENTITIES, LANDMARK_SERIES, NEES_BOUND_95, TIMELINES, SessionView, open_recording,
+                          session_blueprint)
 from irmap_robot.simulator import ScanReading
 
 OFFSET = (0.05, 0.01)
@@ -56,7 +58,8 @@ def read(path):
     for ch in RrdReader(path).stream().to_chunks():
         rb = ch.to_record_batch()
         cols = {n: rb.column(n).to_pylist() for n in rb.schema.names if ":" in n}
-        times = {n: rb.column(n).to_pylist() for n in ch.timeline_names} if not ch.is_static else {}
+        times = ({n: rb.column(n).to_pylist() for n in ch.timeline_names if n in TIMELINES}     # not TextLog's log_time
+                 if not ch.is_static else {})
         out.setdefault(ch.entity_path, []).append((ch.is_static, times, cols))
     return out
 
@@ -96,7 +99,8 @@ STATIC_ONLY = ["world", "scan", "truth_walls", "truth_points", "truth_cylinders"
 
 def test_entities_rows_and_static_vs_temporal(rrd):
     data = read(rrd)
-    assert set(data) - {"/__properties"} == {"/" + p for p in ENTITIES.values()}
+    only_when = {"saved_walls", "saved_points", "saved_cylinders", "saved_covariance", "localisation"}   # a saved map, localize
+    assert set(data) - {"/__properties"} == {"/" + p for k, p in ENTITIES.items() if k not in only_when}
     for name in PER_STEP:
         chunks = data["/" + ENTITIES[name]]
         temporal = sum(len(next(iter(t.values()))) for s, t, _ in chunks if not s)
@@ -404,3 +408,30 @@ def test_connect_streams_the_session_and_blueprint_to_a_running_receiver(tmp_pat
         chunks = reader.stream().to_chunks()
     assert [r.recording_id for r in reader.recordings()] == ["connected"] and len(reader.blueprints()) == 1
     assert sum(ch.num_rows for ch in chunks if ch.entity_path == "/" + ENTITIES["intensity"]) == N_STEPS
+
+
+def test_a_saved_map_is_static_and_each_change_of_localisation_state_is_one_line(tmp_path):
+    """The saved map: its walls as segments, its four point landmarks, static; the states
+    tracking, tracking, lost, lost, relocalised, tracking give four lines, lost a warning, and
+    the pose arrow's label names the state at every step."""
+    path = tmp_path / "loc.rrd"
+    rec = open_recording("irmap-test", save=path)
+    view = SessionView(rec, OFFSET, flush_every=0)
+    saved = landmarks(2)                                  # a wall and four point landmarks
+    view.log_saved_map(saved)
+    states = ["tracking", "tracking", "lost", "lost", "relocalised", "tracking"]
+    for k, state in enumerate(states):
+        view.log_step(dataclasses.replace(make_step(k % N_STEPS), index=k, localisation=state))
+    rec.flush()
+    rec.disconnect()
+    data = read(str(path))
+    assert len(static_value(data, ENTITIES["saved_points"], "Points2D:positions")) == 4
+    assert len(static_value(data, ENTITIES["saved_walls"], "LineStrips2D:strips")) == 1
+    assert not any(not static for static, _, _ in data["/" + ENTITIES["saved_points"]])
+    text = rows(data, ENTITIES["localisation"], "TextLog:text")
+    levels = rows(data, ENTITIES["localisation"], "TextLog:level")
+    assert [t[0].split(":")[0] for t in text] == ["stop 0", "stop 2", "stop 4", "stop 5"]
+    assert [t[0].split("(")[1].split(")")[0] for t in text] == ["tracking", "lost", "relocalised", "tracking"]
+    assert [lv[0] for lv in levels] == ["INFO", "WARN", "INFO", "INFO"]
+    labels = rows(data, ENTITIES["pose"], "Arrows2D:labels")
+    assert [lb[0] for lb in labels] == [f"robot ({s})" for s in states]
