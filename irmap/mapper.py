@@ -557,10 +557,12 @@ class Mapper:
         a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
         det = a * d - b * c
         d2 = (d * nu[..., 0] ** 2 - (b + c) * nu[..., 0] * nu[..., 1] + a * nu[..., 1] ** 2) / det
-        types = [lm.type for lm in lms]
+        types = np.array([lm.type for lm in lms])
+        refused: dict[str, np.ndarray] = {}                 # an observation type -> the landmarks it cannot be
         for i, o in enumerate(obs):
-            ok = compatible(o.type)
-            d2[i, [t not in ok for t in types]] = np.inf
+            if o.type not in refused:
+                refused[o.type] = ~np.isin(types, list(compatible(o.type)))
+            d2[i, refused[o.type]] = np.inf
         return (d2, np.log(det)) if with_log_det else d2
 
     def _loose_update(self, lms: list[_Landmark], z: np.ndarray, r: np.ndarray, robot: int,
