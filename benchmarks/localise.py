@@ -1,6 +1,9 @@
 """Localisation in a saved map: tracking, a start far off, and a kidnapped robot.
 
-    python benchmarks/localise.py [--config room.yaml] [--seeds 0-4] [--json PATH]
+    python benchmarks/localise.py [--config room.yaml] [--seeds 0-4] [--rig NAME] [--json PATH]
+
+With ``--rig``, a foreign rig of ``configs/rigs/`` (``benchmarks/rigs.py``'s matrix),
+calibrated the way a user would, maps and localises with those references.
 
 For each seed: a SLAM session of the room (seed s) makes the map; a second session (seed
 s + 500: other sensor and odometry noise) localises in it (``mapping.mode: localize``):
@@ -78,19 +81,32 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="room.yaml")
     ap.add_argument("--seeds", default="0-4")
+    ap.add_argument("--rig", default="default", help="a rig of configs/rigs/ (or default, the built-in one)")
+    ap.add_argument("--data", default="data/rigs", help="where the rigs' references are kept")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
+    sets, refs = [], None
+    if args.rig != "default":
+        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+        from pathlib import Path
+
+        from irmap.rigs import load_rig
+        from rigs import calibrated
+
+        rig = load_rig(args.rig)
+        sensor, targets, refs = calibrated(rig, Path(args.data).resolve())
+        sets = [f"sensor={sensor}", f"targets={targets}", *(f"scan.{k}={v}" for k, v in (rig.scan or {}).items())]
     lo, _, hi = args.seeds.partition("-")
     seeds = list(range(int(lo), int(hi or lo) + 1))
     path = default_config_path(args.config) if not args.config.startswith((".", "/")) else args.config
     rows, detector = [], None
-    print(f"{args.config}, seeds {seeds[0]}-{seeds[-1]} (maps with seed s, localisation with seed s + 500)")
+    print(f"{args.config}, rig {args.rig}, seeds {seeds[0]}-{seeds[-1]} (maps with seed s, localisation with seed s + 500)")
     print(f"{'seed':>5}{'tracking cm':>13}{'far: found at':>15}{'cm after':>10}{'kidnap: stops':>15}{'cm at end':>11}")
     for seed in seeds:
-        cfg = load_session(path, [f"seed={seed}"])
+        cfg = load_session(path, [f"seed={seed}", *sets], refs=refs)
         steps, detector = run(cfg, cfg.simulated_rig(), None, detector=detector)
         saved = [lm for lm in steps[-1].landmarks if lm.confirmed]
-        cfg2 = load_session(path, [f"seed={seed + 500}"])
+        cfg2 = load_session(path, [f"seed={seed + 500}", *sets], refs=refs)
         track, _, _ = localise(cfg2, detector, saved)
         wrong = compose(cfg2.start_pose, (1.0, 0.0, math.pi / 2))
         far, far_found, far_lost = localise(cfg2, detector, saved, start_guess=wrong)
