@@ -85,17 +85,10 @@ def main(argv=None):
     ap.add_argument("--data", default="data/rigs", help="where the rigs' references are kept")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    sets, refs = [], None
-    if args.rig != "default":
-        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-        from pathlib import Path
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from rigs import on_rig
 
-        from irmap.rigs import load_rig
-        from rigs import calibrated
-
-        rig = load_rig(args.rig)
-        sensor, targets, refs = calibrated(rig, Path(args.data).resolve())
-        sets = [f"sensor={sensor}", f"targets={targets}", *(f"scan.{k}={v}" for k, v in (rig.scan or {}).items())]
+    sets, refs = on_rig(args.rig, args.data)
     lo, _, hi = args.seeds.partition("-")
     seeds = list(range(int(lo), int(hi or lo) + 1))
     path = default_config_path(args.config) if not args.config.startswith((".", "/")) else args.config

@@ -90,15 +90,30 @@ def calibrated(rig, data: Path, quiet: bool = False) -> tuple[Path, Path, list[s
     return sensor, targets, refs
 
 
+def rig_sets(rig, sensor: Path, targets: Path) -> list[str]:
+    """The ``--set`` overrides that put a session on ``rig``: its sensor and targets files, and
+    its scan plan if it has one."""
+    return [f"sensor={sensor}", f"targets={targets}", *(f"scan.{k}={v}" for k, v in (rig.scan or {}).items())]
+
+
 def session_overrides(rig, session: str, sensor: Path, targets: Path, seed: int) -> tuple[str, list[str]]:
     """The room config and the ``--set`` overrides of one cell's run."""
     room = session.removesuffix("-sparse")
-    sets = [f"sensor={sensor}", f"targets={targets}", f"seed={seed}"]
+    sets = rig_sets(rig, sensor, targets) + [f"seed={seed}"]
     if session.endswith("-sparse"):
         sets.append(f"trajectory.step_cm={SPARSE_STEP_CM}")
-    if rig.scan:
-        sets += [f"scan.{k}={v}" for k, v in rig.scan.items()]
     return str(default_config_path(f"{room}.yaml")), sets
+
+
+def on_rig(name: str, data: Path) -> tuple[list[str], list[str] | None]:
+    """For another benchmark's sessions: the ``--set`` overrides and the references
+    (``SURFACE=PATH``, for ``load_session(..., refs=...)``) of rig ``name`` of the matrix,
+    calibrated as :func:`calibrated` does; ([], None) for ``default``, the config's own."""
+    if name == "default":
+        return [], None
+    rig = load_rig(name)
+    sensor, targets, refs = calibrated(rig, Path(data).resolve())
+    return rig_sets(rig, sensor, targets), refs
 
 
 _DETECTORS: dict = {}

@@ -70,16 +70,10 @@ def main(argv=None):
     ap.add_argument("--json", metavar="OUT", help="write every run's metrics here")
     args = ap.parse_args(argv)
     seeds = _seeds(args.seeds)
-    sets, refs = [], []
-    if args.rig != "default":
-        sys.path.insert(0, str(Path(__file__).parent))
-        from rigs import calibrated
+    sys.path.insert(0, str(Path(__file__).parent))
+    from rigs import on_rig
 
-        from irmap.rigs import load_rig
-
-        rig = load_rig(args.rig)
-        sensor, targets, refs = calibrated(rig, Path(args.data).resolve())
-        sets = [f"sensor={sensor}", f"targets={targets}", *(f"scan.{k}={v}" for k, v in (rig.scan or {}).items())]
+    sets, refs = on_rig(args.rig, args.data)
     tasks = [(which, s, sets, refs) for s in seeds for which in CONFIGS]
     runs: dict = {}
     t0 = time.perf_counter()

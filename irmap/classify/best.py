@@ -53,13 +53,7 @@ class TemplateFit:
         default), ``types``: the types to try (the others score -inf)."""
         if self.batched and mask is None and tuple(types) == TARGET_TYPES:
             return self.estimate_many(lib, angles, np.asarray(scan, float)[None])[0]
-        costs, ranges, azimuths, saturated = self.fit(lib, angles, scan, summary, mask, types,
-                                                      gain_sigma=self.gain_sigma)
-        k = int(np.argmin(costs))
-        if not np.isfinite(costs[k]):
-            return Estimate(UNDECIDED, math.nan, math.nan, None, saturated)
-        scores = -costs / max(float(costs[k]), 1e-12)
-        return Estimate(TARGET_TYPES[k], float(ranges[k]), float(azimuths[k]), scores, saturated)
+        return _estimate(*self.fit(lib, angles, scan, summary, mask, types, gain_sigma=self.gain_sigma))
 
     def estimate_many(self, lib: ReferenceLibrary, angles: np.ndarray, scans: np.ndarray) -> list[Estimate]:
         """:meth:`estimate` of every scan of ``scans (n, s, p)``, batched over scans and
@@ -68,14 +62,7 @@ class TemplateFit:
 
         st = BatchSettings(self.search_rad, self.neighbours, gain_sigma=self.gain_sigma)
         costs, ranges, azimuths, saturated = fit_many(lib, np.asarray(angles, float), np.asarray(scans, float), st)
-        out = []
-        for c, r, a, sat in zip(costs, ranges, azimuths, saturated):
-            k = int(np.argmin(c))
-            if not np.isfinite(c[k]):
-                out.append(Estimate(UNDECIDED, math.nan, math.nan, None, bool(sat)))
-                continue
-            out.append(Estimate(TARGET_TYPES[k], float(r[k]), float(a[k]), -c / max(float(c[k]), 1e-12), bool(sat)))
-        return out
+        return [_estimate(c, r, a, bool(sat)) for c, r, a, sat in zip(costs, ranges, azimuths, saturated)]
 
     def prepare(self, angles: np.ndarray, scan: np.ndarray, noise_v: float, summary=None,
                 mask: np.ndarray | None = None) -> "Prepared":
@@ -380,6 +367,16 @@ def _gain_fit(x, y, oo, lam, last):
     gain = (xm + lam) / np.maximum(mm + lam, 1e-300)
     sse = oo[:, None] - 2.0 * gain * xm + gain * gain * mm + lam * (gain - 1.0) ** 2
     return np.maximum(sse, 0.0), t
+
+
+def _estimate(costs, ranges, azimuths, saturated) -> Estimate:
+    """The estimate from a fit's per-type costs, ranges and azimuths (4,): the cheapest type,
+    scored by each type's cost against it (undecided when no type fits)."""
+    k = int(np.argmin(costs))
+    if not np.isfinite(costs[k]):
+        return Estimate(UNDECIDED, math.nan, math.nan, None, saturated)
+    return Estimate(TARGET_TYPES[k], float(ranges[k]), float(azimuths[k]), -costs / max(float(costs[k]), 1e-12),
+                    saturated)
 
 
 def _refine(thetas, cost, g):
