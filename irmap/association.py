@@ -5,13 +5,16 @@ either as a value or as the probability that a true sighting falls inside.
 
 One scan's detections are assigned together (global nearest neighbour: the Hungarian method,
 scipy's ``linear_sum_assignment``) so that no two detections of a scan share a landmark: a
-scan sees each landmark once. A detection inside the gate of no landmark left to it becomes
-a new landmark if it is outside every compatible landmark's wider "new" gate, and is left
-unused in between (too close to a landmark to be new, too far to be it).
+scan sees each landmark once. A detection left without a landmark becomes a new landmark if
+it is outside the wider "new" gate of every compatible landmark that no other detection of
+the scan took, and is left unused in between (too close to a landmark to be new, too far to
+be it).
 
 >>> import numpy as np
 >>> d2 = np.array([[1.0, 30.0], [2.0, 40.0]])      # two detections, both nearest landmark 0
->>> assign(d2, gate=9.21, new_gate=18.4)
+>>> assign(d2, gate=9.21, new_gate=18.4)           # the first has it: the second is another
+([0, None], ['matched', 'new'])
+>>> assign(np.array([[1.0, 30.0], [2.0, 12.0]]), gate=9.21, new_gate=18.4)
 ([0, None], ['matched', 'unused'])
 """
 
@@ -37,40 +40,67 @@ def gate_value(probability: float | None = None, chi2_value: float | None = None
     return float(chi2.ppf(probability, dof))
 
 
-def assign(d2: np.ndarray, gate: float, new_gate: float, log_det: np.ndarray | None = None
-           ) -> tuple[list[int | None], list[str]]:
+def assign(d2: np.ndarray, gate: float, new_gate: float, log_det: np.ndarray | None = None,
+           min_probability: float | None = None) -> tuple[list[int | None], list[str]]:
     """Joint assignment of one scan's detections to landmarks.
 
     d2 : (n_detections, n_landmarks) squared Mahalanobis distances, ``inf`` where a pair is
     incompatible; log_det : the same shape, ln |S| of each pair's innovation covariance (None:
     all alike). Returns, per detection, the landmark's column (or None) and what it is:
-    ``"matched"``, ``"new"`` (outside every landmark's ``new_gate``) or ``"unused"``.
+    ``"matched"``, ``"new"`` (outside every landmark's ``new_gate``), ``"ambiguous"`` or
+    ``"unused"``.
 
     Only pairs inside ``gate`` can be matched, each landmark takes at most one detection, and
     as many detections are matched as can be; among such assignments the one of the least sum
     of d2 + ln |S| is taken, the pairs' negative log-likelihoods: by d2 alone, a broad new
     landmark would win the sightings of a settled one beside it.
+
+    With ``min_probability``, a matched pair is "ambiguous" (its column is returned, but it
+    should not be fused) when its likelihood, exp(-(d2 + ln |S|) / 2), is less than that share
+    of the sum over its detection's gated pairs (the landmarks it might be): far sightings of
+    points closer together than the sensor resolves are set aside rather than pulling
+    neighbours into one.
     """
     d2 = np.asarray(d2, dtype=float)
     n, m = d2.shape
     cols: list[int | None] = [None] * n
-    if m:
-        inside = d2 <= gate
-        rows_any = np.nonzero(inside.any(axis=1))[0]
-        if rows_any.size:
-            sub = d2[rows_any]
-            nll = sub if log_det is None else sub + np.asarray(log_det, dtype=float)[rows_any]
-            ok = sub <= gate
-            spread = float(np.ptp(nll[ok])) if ok.any() else 0.0
-            unmatched = spread + gate + 1.0                    # dearer than any gated pair
-            cost = np.hstack([np.where(ok, nll - nll[ok].min(), 10 * unmatched),
-                              np.full((len(rows_any), len(rows_any)), 10 * unmatched)])
-            cost[:, m:][np.diag_indices(len(rows_any))] = unmatched
-            r, c = linear_sum_assignment(cost)
-            for i, j in zip(r, c):
-                if j < m and ok[i, j]:
-                    cols[int(rows_any[i])] = int(j)
-    nearest = d2.min(axis=1) if m else np.full(n, np.inf)
-    kinds = ["matched" if c is not None else ("unused" if nearest[i] <= new_gate else "new")
-             for i, c in enumerate(cols)]
+    ambiguous = set()
+    ok = d2 <= gate
+    rows = np.flatnonzero(ok.any(axis=1))
+    if rows.size:
+        # only the rows and columns with a gated pair take part
+        cands = np.flatnonzero(ok[rows].any(axis=0))
+        ok = ok[rows][:, cands]
+        nll = d2[rows][:, cands]
+        if log_det is not None:
+            nll = nll + np.asarray(log_det, dtype=float)[rows][:, cands]
+        k, mc = ok.shape
+        gated = nll[ok]
+        best = gated.min()
+        unmatched = gated.max() - best + gate + 1.0        # dearer than any gated pair
+        cost = np.full((k, mc + k), 10 * unmatched)
+        cost[:, :mc] = np.where(ok, nll - best, 10 * unmatched)
+        cost[:, mc:].flat[::k + 1] = unmatched
+        r, c = linear_sum_assignment(cost)
+        okl, rowl, candl = ok.tolist(), rows.tolist(), cands.tolist()
+        pairs = [(i, j) for i, j in zip(r.tolist(), c.tolist()) if j < mc and okl[i][j]]
+        for i, j in pairs:
+            cols[rowl[i]] = candl[j]
+        if min_probability is not None and pairs:
+            # each row's likelihoods over its own best, so nothing underflows
+            w = np.exp(-0.5 * (nll - nll.min(axis=1, keepdims=True, initial=np.inf, where=ok)))
+            w[~ok] = 0.0
+            share = (w / w.sum(axis=1, keepdims=True)).tolist()
+            ambiguous = {rowl[i] for i, j in pairs if share[i][j] < min_probability}
+    # a landmark another detection of this scan took is not this one (a scan sees it once):
+    # only the others can keep a detection from being new
+    taken = [j for j in cols if j is not None]
+    if taken:
+        free = d2.copy()
+        free[:, taken] = np.inf
+        nearest = free.min(axis=1).tolist()
+    else:
+        nearest = d2.min(axis=1).tolist() if m else [math.inf] * n
+    kinds = [("ambiguous" if i in ambiguous else "matched") if j is not None
+             else ("unused" if nearest[i] <= new_gate else "new") for i, j in enumerate(cols)]
     return cols, kinds

@@ -42,10 +42,13 @@ from irmap_robot.geometry import wrap
 
 from . import measurement as mm
 
-__all__ = ["Observation", "LandmarkEstimate", "LandmarkModel", "WallModel", "PointModel", "CylinderModel", "LANDMARK_TYPES", "model",
-           "compatible", "is_wall", "angle_index"]
+__all__ = ["Observation", "LandmarkEstimate", "LandmarkModel", "WallModel", "PointModel", "CylinderModel", "LANDMARK_TYPES", "ALL_ROUND",
+           "model", "compatible", "is_wall", "angle_index"]
 
 LANDMARK_TYPES = ("plane", "corner", "edge", "cylinder", "point")
+# the types a sensor sees from every side: within its reach, not seeing one says it is not there
+# (a wall, corner or edge is seen from some sides only)
+ALL_ROUND = ("cylinder", "point")
 # which landmark types a detection of a type may be associated with (the known confusions)
 _COMPATIBLE = {"plane": ("plane",), "corner": ("corner",), "edge": ("edge", "cylinder"),
                "cylinder": ("cylinder", "edge"), "point": ("point",)}

@@ -59,7 +59,7 @@ from irmap_robot.geometry import between, compose, compose_jacobians, velocity_i
 from .association import assign, gate_value
 from .cleaning import Cleaning, clean
 from .filters import JointFilter, LandmarkFilters
-from .landmarks import LANDMARK_TYPES, LandmarkEstimate, LandmarkModel, Observation, compatible, model
+from .landmarks import ALL_ROUND, LANDMARK_TYPES, LandmarkEstimate, LandmarkModel, Observation, compatible, model
 from .motion import MotionNoise
 
 __all__ = ["Observation", "LandmarkEstimate", "Mapper", "LANDMARK_TYPES", "compose", "compose_jacobians"]
@@ -101,7 +101,7 @@ class _Landmark:
     log_posterior: np.ndarray | None = None
     fixed: bool = False            # a saved map's landmark held fixed (localisation)
     saved: bool = False            # from a saved map
-    misses: int = 0                # saved cylinders: scans in a row that should have seen it and did not
+    misses: int = 0                # scans in a row that should have seen it and did not (see reach_m)
     sights: list = field(default_factory=list)    # SLAM, tentative: (clone key, z (2,), r (2, 2))
 
 
@@ -126,6 +126,9 @@ class Mapper:
     gate_probability, gate_chi2 : the association gate, as a probability or a chi-square value
         (2 dof; the value wins when both are given)
     new_probability, new_chi2 : a detection starts a landmark only outside this wider gate
+    match_probability : a detection is fused only when its match has at least this share of
+        the likelihood among the landmarks it gates with (None, the default: always; see
+        :func:`irmap.association.assign`)
     confirm_after : sightings that confirm a landmark
     prune_after : scans after its first sighting by which a tentative landmark must be
         confirmed, else it is dropped (None, the default: never; a source with outliers sets it)
@@ -136,11 +139,21 @@ class Mapper:
     landmarks : a saved map (:class:`LandmarkEstimate`, e.g. from :func:`irmap.export.read_json`):
         in SLAM, the prior the session starts from (its landmarks confirmed, in the joint state
         with their covariances, refined and added to); in localize mode, the fixed map
-    reach_m, gone_after : a saved map's cylinder that ``gone_after`` scans in a row should have
-        seen (predicted nearer than ``reach_m["cylinder"]``, with no mapped wall or other
-        cylinder in between) and did not is gone: it is dropped (the room has changed). Other
-        types are seen from some sides only, so their absence says nothing. No ``reach_m``:
-        nothing is dropped.
+    reach_m, gone_after : per type, how far the sensor sees it: a range, or a (nearest,
+        farthest) pair. A saved map's landmark of a type seen from every side (``ALL_ROUND``:
+        cylinders, generic points) that ``gone_after`` scans in a row should have seen and did
+        not is gone: it is dropped (the room has changed). A scan should have seen it when it
+        is predicted inside its type's reach by three standard deviations of the prediction,
+        with no mapped wall or cylinder in between; it did not when no detection was fused
+        into it and none left unfused (ambiguous, or too near another landmark to be new)
+        lies inside its gate. Other types are seen from some sides only, so their absence
+        says nothing. No ``reach_m``: nothing is dropped.
+    reach_is_limit : ``reach_m`` is the sensor's own limit (a range-bearing sensor's range
+        limits), not where a detector's references end: every landmark of those types is
+        watched as a saved one is (one unseen in reach is a phantom, or a landmark made of two
+        true ones), and a sighting outside its type's reach starts no landmark (it may still
+        be one already mapped: its noise took it across). False (the default) for the IR
+        rooms, whose detector still classifies a little beyond its references.
     """
 
     def __init__(self, mode: str = "slam", pose=(0.0, 0.0, 0.0), pose_covariance=None,
@@ -150,7 +163,8 @@ class Mapper:
                  cleaning: Cleaning = Cleaning(), motion_noise: MotionNoise | None = None,
                  dense_update_max_states: int = 63, landmarks: list[LandmarkEstimate] | None = None,
                  relocalise_scans: int = 5, lost_after: int = 2, relocalise_min_inliers: int = 4,
-                 reach_m: dict | None = None, gone_after: int = 4):
+                 reach_m: dict | None = None, gone_after: int = 4, reach_is_limit: bool = False,
+                 match_probability: float | None = None):
         if mode not in ("slam", "known", "localize"):
             raise ValueError(f"mode must be slam, known or localize, got {mode!r}")
         if mode == "localize" and not landmarks:
@@ -163,6 +177,9 @@ class Mapper:
         if self.new_gate < self.gate:
             raise ValueError(f"the new-landmark gate ({self.new_gate:.3g}) must be no narrower than "
                              f"the association gate ({self.gate:.3g})")
+        if match_probability is not None and not (0.0 < match_probability < 1.0):
+            raise ValueError(f"match_probability must be in (0, 1) (or None), got {match_probability!r}")
+        self.match_probability = match_probability
         self.confirm_after = int(confirm_after)
         if self.confirm_after < 1:
             raise ValueError(f"confirm_after must be at least 1, got {confirm_after!r}")
@@ -196,8 +213,14 @@ class Mapper:
         self._misses = 0
         self._recent: list[tuple[np.ndarray, list[Observation]]] = []
         self._odometry: list[np.ndarray] = []
-        self.reach_m = dict(reach_m or {})
+        self.reach_m = {}                    # type -> (nearest, farthest) range (m)
+        for t, reach in (reach_m or {}).items():
+            near, far = (0.0, reach) if np.ndim(reach) == 0 else reach
+            if not 0.0 <= float(near) <= float(far):
+                raise ValueError(f"reach_m[{t!r}]: expected a range or a (nearest, farthest) pair, got {reach!r}")
+            self.reach_m[t] = (float(near), float(far))
         self.gone_after = int(gone_after)
+        self.reach_is_limit = bool(reach_is_limit)
         self.gone: list[int] = []
         self.add_robot(pose, pose_covariance)
         for lm in landmarks or ():
@@ -320,7 +343,7 @@ class Mapper:
         lms = self.landmarks
         pred = self._predicted(lms, robot) if lms else None
         d2, log_det = self._distances(z, r, obs, pred, with_log_det=True) if lms else (np.zeros((len(obs), 0)), None)
-        cols, kinds = assign(d2, self.gate, self.new_gate, log_det)
+        cols, kinds = assign(d2, self.gate, self.new_gate, log_det, self.match_probability)
         ids: list[int | None] = [None] * len(obs)
         loose = []
         for i, (c, kind) in enumerate(zip(cols, kinds)):
@@ -350,10 +373,10 @@ class Mapper:
             for i in loose:
                 self._sighted(lms[cols[i]], z[i], r[i], robot)
                 self._foot(lms[cols[i]], z[i], robot)
-        if "cylinder" in self.reach_m and pred is not None:
-            self._absent(lms, pred[0], set(c for c in cols if c is not None), robot)
+        if pred is not None and any(t in self.reach_m for t in ALL_ROUND):
+            self._absent(lms, pred, d2, cols, kinds, robot)
         for i, kind in enumerate(kinds):
-            if kind == "new" and self.mode != "localize":
+            if kind == "new" and self.mode != "localize" and self._may_start(obs[i]):
                 ids[i] = self._add(obs[i], z[i], r[i], robot)
             elif kind != "matched":
                 self.unused += 1
@@ -388,22 +411,43 @@ class Mapper:
             lm.loose = self._loose.add(mean, cov)
         self.landmarks.append(lm)
 
-    def _absent(self, lms: list[_Landmark], zhat: np.ndarray, matched: set, robot: int) -> None:
-        """Saved cylinders this scan should have seen and did not: their misses grow, and one
-        missed ``gone_after`` scans in a row is dropped (see the class's parameters)."""
-        if not any(lm.saved and lm.type == "cylinder" for lm in lms):
-            return                           # nothing to miss: no map's walls made for nothing
-        reach = float(self.reach_m["cylinder"])
-        walls = [e for e in self.landmark_estimates() if e.type == "plane" and e.confirmed and e.extent_m]
+    def _may_start(self, obs: Observation) -> bool:
+        """Whether a detection may start a landmark: not outside a limiting reach."""
+        if not self.reach_is_limit or obs.type not in self.reach_m:
+            return True
+        near, far = self.reach_m[obs.type]
+        return near <= obs.range_m <= far
+
+    def _absent(self, lms: list[_Landmark], predicted, d2: np.ndarray, cols: list[int | None],
+                kinds: list[str], robot: int) -> None:
+        """Landmarks this scan should have seen and did not: their misses grow, and one missed
+        ``gone_after`` scans in a row is dropped (see ``reach_m``). ``predicted``:
+        :meth:`_predicted` of ``lms``; ``d2`` (n_obs, n_landmarks),
+        ``cols`` and ``kinds``: the scan's distances and assignment (:func:`assign`). A
+        landmark a detection was fused into has its count set back to 0; one with an unfused
+        detection inside its gate (it may have been that) is left as it was."""
+        fused = {c for c, kind in zip(cols, kinds) if kind == "matched"}
+        for j in fused:
+            lms[j].misses = 0
+        # in reach of its type (none: an empty one) and no unfused detection in its gate
+        near, far = np.array([self.reach_m.get(lm.type, (np.inf, -np.inf)) for lm in lms]).T
+        zhat, sd = predicted[0][:, 0], 3.0 * np.sqrt(predicted[1][:, 0, 0])
+        open_ = [i for i, kind in enumerate(kinds) if kind != "matched"]
+        unseen = (zhat - sd >= near) & (zhat + sd <= far)
+        if open_:
+            unseen &= ~(d2[open_] <= self.gate).any(axis=0)
+        missed = [j for j in np.flatnonzero(unseen).tolist()
+                  if j not in fused and lms[j].type in ALL_ROUND and (lms[j].saved or self.reach_is_limit)]
+        if not missed:
+            return
+        walls = [e for e in self.landmark_estimates() if e.type == "plane" and e.confirmed and e.extent_m] \
+            if any(lm.type == "plane" for lm in lms) else []
         s = compose(self.pose_of(robot), (*self.offset_m, 0.0))[:2]
+        poles = [(other, self._block(other)[0]) for other in lms if other.type == "cylinder"]
         gone = []
-        for j, lm in enumerate(lms):
-            if not lm.saved or lm.type != "cylinder":
-                continue
-            if j in matched:
-                lm.misses = 0
-                continue
-            if zhat[j, 0] > reach or self._hidden(s, self._block(lm)[0], lm, walls, lms):
+        for j in missed:
+            lm = lms[j]
+            if self._hidden(s, self._block(lm)[0], walls, [(o, c) for o, c in poles if o is not lm]):
                 continue
             lm.misses += 1
             if lm.misses >= self.gone_after:
@@ -412,17 +456,16 @@ class Mapper:
             self._drop(lm)
             self.gone.append(lm.id)
 
-    def _hidden(self, s, p, lm: _Landmark, walls: list[LandmarkEstimate], lms: list[_Landmark]) -> bool:
-        """Whether a mapped wall or another cylinder stands between s (2,) and p (2,)."""
+    @staticmethod
+    def _hidden(s, p, walls: list[LandmarkEstimate], poles: list) -> bool:
+        """Whether a mapped wall or a cylinder (``poles``: (landmark, centre (2,))) stands
+        between s (2,) and p (2,)."""
         d = p - s
         for w in walls:
             a, b = _wall_ends(w)
             if _crosses(s, p, a, b):
                 return True
-        for other in lms:
-            if other is lm or other.type != "cylinder":
-                continue
-            c = self._block(other)[0]
+        for other, c in poles:
             t = float(np.clip((c - s) @ d / (d @ d), 0.0, 1.0))
             if t < 1.0 and np.hypot(*(s + t * d - c)) < other.radius_m:
                 return True
@@ -557,12 +600,12 @@ class Mapper:
         a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
         det = a * d - b * c
         d2 = (d * nu[..., 0] ** 2 - (b + c) * nu[..., 0] * nu[..., 1] + a * nu[..., 1] ** 2) / det
-        types = np.array([lm.type for lm in lms])
-        refused: dict[str, np.ndarray] = {}                 # an observation type -> the landmarks it cannot be
-        for i, o in enumerate(obs):
-            if o.type not in refused:
-                refused[o.type] = ~np.isin(types, list(compatible(o.type)))
-            d2[i, refused[o.type]] = np.inf
+        types = [lm.type for lm in lms]
+        refused = {t: [kind not in compatible(t) for kind in types] for t in {o.type for o in obs}}
+        refused = {t: no for t, no in refused.items() if any(no)}     # an observation type -> the landmarks it cannot be
+        if refused:
+            none = [False] * len(types)
+            d2[np.array([refused.get(o.type, none) for o in obs])] = np.inf
         return (d2, np.log(det)) if with_log_det else d2
 
     def _loose_update(self, lms: list[_Landmark], z: np.ndarray, r: np.ndarray, robot: int,

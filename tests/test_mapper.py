@@ -8,7 +8,7 @@ import pytest
 from irmap import measurement as mm
 from irmap_robot.geometry import wrap
 from irmap.cleaning import Cleaning, clean
-from irmap.association import gate_value
+from irmap.association import assign, gate_value
 from irmap.filters import LandmarkFilters
 from irmap.landmarks import LandmarkEstimate, compatible, model
 from irmap.mapper import Mapper, Observation, compose, compose_jacobians
@@ -360,8 +360,8 @@ def test_the_batched_association_distances_equal_the_one_by_one_ones(mode):
 def test_two_detections_of_one_scan_never_share_a_landmark():
     """Two corners 4 cm apart, mapped as one landmark from far (their sightings gate to it),
     then seen together in one scan from near: joint assignment gives the nearer detection
-    the landmark and leaves the other unused, where detection-by-detection gating fed both
-    into it."""
+    the landmark, and the other, whose only candidate is taken, starts the second corner's
+    own landmark, where detection-by-detection gating fed both into the first."""
     m = Mapper("known", confirm_after=1)
     far = np.diag([0.03 ** 2, math.radians(2.0) ** 2])
     m.update([Observation("corner", *mm.point_h((0.0, 0.0, 0.0), (2.0, 0.02)), far)])
@@ -372,7 +372,7 @@ def test_two_detections_of_one_scan_never_share_a_landmark():
     m.set_pose(pose)
     ids = m.update([Observation("corner", *mm.point_h(pose, (2.0, -0.02)), near),
                     Observation("corner", *mm.point_h(pose, (2.0, 0.02)), near)])
-    assert ids.count(m.landmarks[0].id) == 1 and ids.count(None) == 1
+    assert len(m.landmarks) == 2 and sorted(ids) == [m.landmarks[0].id, m.landmarks[1].id]
     d2 = m._distances(np.array([mm.point_h(pose, (2.0, -0.02)), mm.point_h(pose, (2.0, 0.02))]),
                       np.array([near, near]), [Observation("corner", 0, 0, near)] * 2, m._predicted(m.landmarks, 0))
     assert (d2[:, 0] <= m.gate).all()                  # both did gate to it
@@ -473,8 +473,8 @@ def test_a_duplicate_that_the_detection_by_detection_mapper_made_is_not_made(see
     (listed first), 5 cm range noise: the mapper before this one, associating detection by
     detection, let the neighbour's detection pull the landmark off and the corner's own start
     a second one: two landmarks within 6 cm of the corner, on these seeds. Assigned per scan,
-    the corner keeps its landmark; the neighbour, too close to tell apart at this noise, is
-    left unused."""
+    the corner keeps its landmark, and the neighbour, whose only candidate the corner's own
+    detection took, starts its own: one landmark each, within 2 cm."""
     a, b = np.array([2.0, 0.0]), np.array([2.0, 0.1])
     r = np.diag([0.05 ** 2, math.radians(1.0) ** 2])
     rng = np.random.default_rng(seed)
@@ -491,8 +491,9 @@ def test_a_duplicate_that_the_detection_by_detection_mapper_made_is_not_made(see
     for _ in range(30):
         m.update([seen(b), seen(a)])
     est = m.estimates()
-    assert len(est) == 1 and np.hypot(*(est[0].mean - a)) < 0.02
-    assert m.unused >= 25
+    assert len(est) == 2
+    for p in (a, b):
+        assert sorted(np.hypot(*(e.mean - p)) for e in est)[0] < 0.02
 
 
 def _saved_room():
@@ -600,6 +601,69 @@ def test_a_saved_cylinder_seen_to_be_gone_leaves_the_map():
     assert cyl == [(-1.0, -0.2), (0.9, -0.1)] and len(second.gone) == 1
     kept = _slam_over(first, 1, points=moved)
     assert len([e for e in kept.estimates() if e.type == "cylinder"]) == 3
+
+
+def test_a_sighting_that_two_landmarks_explain_alike_is_ambiguous():
+    """One detection between two landmarks (d2 1.0 and 1.2, the same |S|): the likelihood
+    shares are 0.52 and 0.48, so with a floor of 0.8 the match is ambiguous (its column kept,
+    not to be fused) and without one it is matched; a clear match (d2 1 against 20) stays
+    matched."""
+    d2 = np.array([[1.0, 1.2]])
+    assert assign(d2, 9.21, 18.4) == ([0], ["matched"])
+    assert assign(d2, 9.21, 18.4, min_probability=0.8) == ([0], ["ambiguous"])
+    share = math.exp(-0.5) / (math.exp(-0.5) + math.exp(-0.6))
+    assert assign(d2, 9.21, 18.4, min_probability=share - 1e-9)[1] == ["matched"]
+    assert assign(d2, 9.21, 18.4, min_probability=share + 1e-9)[1] == ["ambiguous"]
+    assert assign(np.array([[1.0, 20.0]]), 9.21, 18.4, min_probability=0.8)[1] == ["matched"]
+
+
+def test_an_ambiguous_far_sighting_leaves_both_points_where_they_are():
+    """Two points 10 cm apart, each seen once (2 deg bearing: 3.5 cm across), then 30 times
+    from 4 m (0.5 deg: 3.5 cm across too), the sightings midway: without a floor they are
+    fused into one of them and pull it onto the other; with match_probability 0.8 none is
+    fused and both stay put."""
+    a, b = np.array([1.0, 0.05]), np.array([1.0, -0.05])
+    near, far = np.diag([0.02 ** 2, math.radians(2.0) ** 2]), np.diag([0.1 ** 2, math.radians(0.5) ** 2])
+    moved = {}
+    for floor in (None, 0.8):
+        m = Mapper("known", confirm_after=1, match_probability=floor)
+        m.set_pose((0.0, 0.0, 0.0))
+        for _ in range(1):
+            m.update([Observation("point", *mm.point_h((0.0, 0.0, 0.0), p), near) for p in (a, b)])
+        pose = (-3.0, 0.0, 0.0)
+        m.set_pose(pose)
+        for _ in range(30):
+            m.update([Observation("point", *mm.point_h(pose, (1.0, 0.0)), far)])
+        est = sorted(m.landmark_estimates(), key=lambda e: -e.mean[1])      # uncleaned: both
+        assert len(est) == 2
+        moved[floor] = max(np.hypot(*(est[0].mean - a)), np.hypot(*(est[1].mean - b)))
+    assert moved[None] > 0.03 and moved[0.8] < 1e-9
+
+
+def test_a_point_unseen_in_reach_is_dropped_when_every_landmark_is_watched():
+    """A point confirmed from two sightings 1 m off, then scanned 6 times from 2 m with
+    nothing seen there: with a 3 m reach that is the sensor's limit it is gone after
+    gone_after (4) scans; with a reach that holds for saved maps only (the default), or a
+    1.5 m one (out of reach from there), it stays; a sighting beyond a limiting reach is not
+    used."""
+    p = np.array([2.0, 0.0])
+    r = np.diag([0.02 ** 2, math.radians(1.0) ** 2])
+    near, far = (1.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    kept = {}
+    for limit, reach in ((True, 3.0), (False, 3.0), (True, 1.5)):
+        m = Mapper("known", confirm_after=2, reach_m={"point": reach}, reach_is_limit=limit)
+        m.set_pose(near)
+        for _ in range(2):
+            m.update([Observation("point", *mm.point_h(near, p), r)])
+        m.set_pose(far)
+        for _ in range(6):
+            m.update([Observation("point", *mm.point_h(far, (-1.0, 1.0)), r)])
+        kept[limit, reach] = any(np.hypot(*(e.mean - p)) < 0.05 for e in m.estimates())
+        assert len(m.gone) == (0 if kept[limit, reach] else 1)
+    assert kept == {(True, 3.0): False, (False, 3.0): True, (True, 1.5): True}
+    assert m.update([Observation("point", *mm.point_h(far, (1.6, 0.0)), r)]) == [None] and len(m.landmarks) == 2
+    with pytest.raises(ValueError, match="match_probability"):
+        Mapper("known", match_probability=1.5)
 
 
 def test_a_tentative_landmark_seen_once_lets_its_pose_clone_go_but_stays():
