@@ -134,6 +134,7 @@ class SessionConfig:
     cleaning: Cleaning = Cleaning()
     saved_map: tuple = ()            # mapping.map (localize) or mapping.prior_map (slam): its landmarks
     robots: tuple[RobotPlan, ...] = ()
+    match_probability: float | None = None   # a sighting fused only with this share of its likelihood
 
     def robot_plans(self) -> tuple[RobotPlan, ...]:
         """Every robot's start and trajectory: the ``robots:`` list, or the one robot's."""
@@ -340,6 +341,8 @@ def session_config(data: dict, where: str, base: Path, files: dict | None = None
     new = m.number("new_probability", minimum=gate, maximum=0.99999999)
     prune = m.integer("prune_after", minimum=1) if m.has("prune_after") and m.raw("prune_after") is not None else None
     forget = m.integer("forget_after", 100, minimum=1)
+    match = m.number("match_probability", minimum=1e-6, maximum=0.999999) \
+        if m.has("match_probability") and m.raw("match_probability") is not None else None
     gate_chi2 = m.number("gate_chi2", minimum=1e-6, maximum=1e6) if m.has("gate_chi2") else None
     new_chi2 = m.number("new_chi2", minimum=1e-6, maximum=1e6) if m.has("new_chi2") else None
     if gate_chi2 is not None and new_chi2 is not None and new_chi2 < gate_chi2:
@@ -368,7 +371,7 @@ def session_config(data: dict, where: str, base: Path, files: dict | None = None
     cfg = SessionConfig(where, raw, texts, seed, world, truth, sensor, targets, protocol, start, radius, offset,
                         n_sensors, waypoints, step, scan, odometry, ref_seed, window, tuple(variants), tuple(datasets),
                         sigma_scale, detector, mode, confirm, gate, new, rig, prune, forget, gate_chi2, new_chi2,
-                        cleaning, saved_map, tuple(robots))
+                        cleaning, saved_map, tuple(robots), match)
     if world is not None:
         for k, p in enumerate(cfg.robot_plans()):
             if p.waypoints_m.size:

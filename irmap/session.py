@@ -139,7 +139,8 @@ class Session:
                              gate_probability=cfg.gate_probability, new_probability=cfg.new_probability,
                              confirm_after=cfg.confirm_after, gate_chi2=cfg.gate_chi2, new_chi2=cfg.new_chi2,
                              prune_after=cfg.prune_after, forget_after=cfg.forget_after, cleaning=cfg.cleaning,
-                             landmarks=list(cfg.saved_map) or None, reach_m=_reach(detector))
+                             landmarks=list(cfg.saved_map) or None, reach_m=_reach(detector),
+                             match_probability=cfg.match_probability)
         for p in cfg.robot_plans()[1:]:
             self.mapper.add_robot(p.start_pose, np.zeros((3, 3)))
         self.index = 0
@@ -260,9 +261,9 @@ def _detections_record(step: Step) -> dict:
 def header_record(cfg: SessionConfig, rig_info, seed: int, detector: Detector | None = None,
                   sets: list[ReferenceSet] = ()) -> dict:
     """The session log's header: the config as mapped (with every ``detector:`` setting and
-    the mapper's cleaning distances, ``prune_after`` and ``forget_after`` written out, so a
-    replay detects and maps alike whatever irmap's defaults become), the texts of the files it
-    names, the rig's ID, the reference datasets' names and hashes (their
+    the mapper's cleaning distances, ``prune_after``, ``forget_after`` and ``match_probability``
+    written out, so a replay detects and maps alike whatever irmap's defaults become), the
+    texts of the files it names, the rig's ID, the reference datasets' names and hashes (their
     bytes follow in ``references`` records) and the detector's derived levels."""
     from .sessionlog import FORMAT, VERSION
 
@@ -273,7 +274,8 @@ def header_record(cfg: SessionConfig, rig_info, seed: int, detector: Detector | 
     cleaning = {(k[:-2] + "_cm" if k.endswith("_m") else k): (round(v * 100, 9) if k.endswith("_m") else v)
                 for k, v in dataclasses.asdict(cfg.cleaning).items()}          # as the config writes them
     config["mapping"] = {**(config.get("mapping") or {}), "prune_after": cfg.prune_after,
-                         "forget_after": cfg.forget_after, "cleaning": cleaning}
+                         "forget_after": cfg.forget_after, "match_probability": cfg.match_probability,
+                         "cleaning": cleaning}
     if sets:
         # the datasets are in the log itself: a replay reads them from there, never from a path
         ref = dict(config.get("references") or {})

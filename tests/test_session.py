@@ -174,7 +174,7 @@ def test_replay_gives_the_live_session_exactly(cfg, live, detector):
     # only the last step is kept whole: memory does not grow with the scans
     assert all(s.scan is None and s.landmarks is None for s in kept[:-1])
     assert kept[-1].scan is not None and [s.index for s in kept] == [s.index for s in again]
-    written = {"prune_after", "forget_after", "cleaning"}     # the header writes these out, as it does detector:
+    written = {"prune_after", "forget_after", "match_probability", "cleaning"}     # the header writes these out, as it does detector:
     raw = {k: v for k, v in rcfg.raw.items() if k != "detector"}
     raw["mapping"] = {k: v for k, v in raw["mapping"].items() if k not in written}
     assert raw == cfg.raw
@@ -729,16 +729,22 @@ def test_rerun_shows_each_robots_path_as_its_own_entity(two):
 
 
 def test_the_log_header_writes_the_mappers_settings_out_and_they_read_back():
-    """Map cleaning's distances, prune_after and forget_after go into the header's config
-    whether the config gave them or not, and read back as the same settings."""
+    """Map cleaning's distances, prune_after, forget_after and match_probability go into the
+    header's config whether the config gave them or not, and read back as the same settings;
+    a match_probability outside (0, 1) is refused, naming the key."""
     from irmap.config import session_config
     from irmap.session import header_record
 
-    cfg = load_session(default_config_path("room.yaml"), ["mapping.cleaning.same_point_cm=12", "mapping.prune_after=7"])
+    cfg = load_session(default_config_path("room.yaml"), ["mapping.cleaning.same_point_cm=12", "mapping.prune_after=7",
+                                                          "mapping.match_probability=0.8"])
     header = header_record(cfg, cfg.simulated_rig().info, cfg.seed)
     mapping = header["config"]["mapping"]
     assert mapping["cleaning"]["same_point_cm"] == 12 and mapping["cleaning"]["reach_cm"] == 30
-    assert (mapping["prune_after"], mapping["forget_after"]) == (7, 100)
+    assert (mapping["prune_after"], mapping["forget_after"], mapping["match_probability"]) == (7, 100, 0.8)
     back = session_config(header["config"], "log", default_config_path("room.yaml").parent, files=header["files"],
                           replaying=True)
-    assert (back.cleaning, back.prune_after, back.forget_after) == (cfg.cleaning, 7, 100)
+    assert (back.cleaning, back.prune_after, back.forget_after, back.match_probability) == (cfg.cleaning, 7, 100, 0.8)
+    assert header_record(load_session(default_config_path("room.yaml")), cfg.simulated_rig().info,
+                         cfg.seed)["config"]["mapping"]["match_probability"] is None
+    with pytest.raises(ConfigError, match="match_probability"):
+        load_session(default_config_path("room.yaml"), ["mapping.match_probability=1.5"])
