@@ -69,12 +69,19 @@ from scipy.stats import chi2
 
 from irmap.mapper import Mapper, Observation
 
-# the mapper's settings for this source, chosen on seeds 100-104 (known poses) from
-# prune_after 5, 10 and new_chi2 40, 80: 119 of 121 landmarks, no duplicate, one phantom
-SOURCE_SETTINGS = {"prune_after": 5, "new_chi2": 40.0}
+# the mapper's settings for this source, chosen on seeds 100-119 (known poses and SLAM) from
+# prune_after 5, 10, 15, 20, new_chi2 20-80 and match_probability 0.5-0.9: all 480 landmarks
+# in both, no duplicate, no phantom. With them goes the sensor's reach, its range limits (see
+# ``source_settings``), as a limit: a point in reach that a scan does not see is not there.
+SOURCE_SETTINGS = {"prune_after": 15, "new_chi2": 60.0, "match_probability": 0.8, "reach_is_limit": True}
 
 MATCH_M = 0.1                               # a map point this near a true landmark is it: half the spacing
 NEES_HI_1 = float(chi2.ppf(0.975, 3))       # one step's upper 97.5 % point, 3 dof
+
+def source_settings(sensor: "Sensor") -> dict:
+    """The mapper's settings for this source: SOURCE_SETTINGS and the sensor's reach."""
+    return {**SOURCE_SETTINGS, "reach_m": {"point": (sensor.min_range_m, sensor.max_range_m)}}
+
 
 # -- truth: pose algebra, sensor, odometry ---------------------------------------------------------
 def wrap(angle_rad):
@@ -631,9 +638,8 @@ def main(argv=None) -> int:
     seeds = seed_list(args.seeds or ("0" if args.long else "0-19"))
     spec = WorldSpec(clusters=args.clusters, robots=args.robots, steps=args.steps,
                      sensor=Sensor(outlier_rate=args.outlier_rate))
-    # a source with 5 % outliers: drop tentative landmarks not confirmed within 5 scans, and
-    # start one only outside a wide gate (both chosen on seeds 100-104, known poses)
-    mapper_kw = {**SOURCE_SETTINGS, **dict(mapper_argument(a) for a in args.mapper)}
+    # a source with 5 % outliers and points closer than it resolves far off (SOURCE_SETTINGS)
+    mapper_kw = {**source_settings(spec.sensor), **dict(mapper_argument(a) for a in args.mapper)}
     baseline_kw = {"new_chi2": args.baseline_new_chi2}
     command = ["python benchmarks/range_bearing.py", *(sys.argv[1:] if argv is None else argv)]
     report = {"command": " ".join(command), "seeds": seeds, "git": _version(), "irmap": _irmap_dir(),

@@ -574,8 +574,11 @@ class Mapper:
             m = lms[js[0]].model
             part = [lms[j] for j in js]
             joint = np.array([lm.joint is not None for lm in part])
-            means = np.array([jx[lm.joint:lm.joint + 2] if lm.joint is not None else self._loose.mean[lm.loose]
-                              for lm in part])
+            if joint.any():
+                means = np.array([jx[lm.joint:lm.joint + 2] if lm.joint is not None else self._loose.mean[lm.loose]
+                                  for lm in part])
+            else:                                             # known poses: every landmark its own filter
+                means = self._loose.mean[[lm.loose for lm in part]]
             zh, hx, hl = m.predict_batch(pose, means, self.offset_m, np.array([lm.radius_m for lm in part]))
             s = np.empty((len(js), 2, 2))
             if joint.any():
@@ -584,7 +587,9 @@ class Mapper:
             if not joint.all():
                 cl = self._loose.cov[[lm.loose for lm in part if lm.joint is None]]
                 hxl, hll = hx[~joint], hl[~joint]
-                s[~joint] = hll @ cl @ hll.transpose(0, 2, 1) + hxl @ pcov @ hxl.transpose(0, 2, 1)
+                s[~joint] = hll @ cl @ hll.transpose(0, 2, 1)
+                if pcov.any():                                # a known pose may come with none
+                    s[~joint] += hxl @ pcov @ hxl.transpose(0, 2, 1)
             zhat[js], hpht[js], hls[js], hxs[js] = zh, s, hl, hx
         return zhat, hpht, hls, hxs
 
@@ -621,7 +626,7 @@ class Mapper:
             zh, _, hl, hx = (a[cols] for a in predicted)
             nu = z - zh
             nu[:, 1] = wrap(nu[:, 1])
-            self._loose.update(slots, nu, hl, r + hx @ pcov @ hx.transpose(0, 2, 1), angles)
+            self._loose.update(slots, nu, hl, r + hx @ pcov @ hx.transpose(0, 2, 1) if pcov.any() else r, angles)
             return
         nu, hls, rs = np.empty((len(lms), 2)), np.empty((len(lms), 2, 2)), np.empty((len(lms), 2, 2))
         groups: dict[int, list[int]] = {}
