@@ -430,7 +430,8 @@ class Mapper:
         for j in fused:
             lms[j].misses = 0
         # in reach of its type (none: an empty one) and no unfused detection in its gate
-        near, far = np.array([self.reach_m.get(lm.type, (np.inf, -np.inf)) for lm in lms]).T
+        none = (np.inf, -np.inf)
+        near, far = np.array([self.reach_m.get(t, none) for t in [lm.type for lm in lms]]).T
         zhat, sd = predicted[0][:, 0], 3.0 * np.sqrt(predicted[1][:, 0, 0])
         open_ = [i for i, kind in enumerate(kinds) if kind != "matched"]
         unseen = (zhat - sd >= near) & (zhat + sd <= far)
@@ -442,12 +443,12 @@ class Mapper:
             return
         walls = [e for e in self.landmark_estimates() if e.type == "plane" and e.confirmed and e.extent_m] \
             if any(lm.type == "plane" for lm in lms) else []
-        s = compose(self.pose_of(robot), (*self.offset_m, 0.0))[:2]
         poles = [(other, self._block(other)[0]) for other in lms if other.type == "cylinder"]
+        s = compose(self.pose_of(robot), (*self.offset_m, 0.0))[:2] if walls or poles else None
         gone = []
         for j in missed:
             lm = lms[j]
-            if self._hidden(s, self._block(lm)[0], walls, [(o, c) for o, c in poles if o is not lm]):
+            if s is not None and self._hidden(s, self._block(lm)[0], walls, [(o, c) for o, c in poles if o is not lm]):
                 continue
             lm.misses += 1
             if lm.misses >= self.gone_after:
@@ -606,8 +607,10 @@ class Mapper:
         det = a * d - b * c
         d2 = (d * nu[..., 0] ** 2 - (b + c) * nu[..., 0] * nu[..., 1] + a * nu[..., 1] ** 2) / det
         types = [lm.type for lm in lms]
-        refused = {t: [kind not in compatible(t) for kind in types] for t in {o.type for o in obs}}
-        refused = {t: no for t, no in refused.items() if any(no)}     # an observation type -> the landmarks it cannot be
+        kinds = set(types)
+        # an observation type -> the landmarks it cannot be (none: every landmark's type is compatible)
+        refused = {t: [kind not in compatible(t) for kind in types] for t in {o.type for o in obs}
+                   if not kinds <= set(compatible(t))}
         if refused:
             none = [False] * len(types)
             d2[np.array([refused.get(o.type, none) for o in obs])] = np.inf
