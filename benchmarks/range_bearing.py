@@ -70,10 +70,11 @@ from scipy.stats import chi2
 from irmap.mapper import Mapper, Observation
 
 # the mapper's settings for this source, chosen on seeds 100-119 (known poses and SLAM) from
-# prune_after 5, 10, 15, 20, new_chi2 20-80 and match_probability 0.5-0.9: all 480 landmarks
-# in both, no duplicate, no phantom. With them goes the sensor's reach, its range limits (see
-# ``source_settings``), as a limit: a point in reach that a scan does not see is not there.
-SOURCE_SETTINGS = {"prune_after": 15, "new_chi2": 60.0, "match_probability": 0.8, "reach_is_limit": True}
+# prune_after 5, 10, 15, 20, new_chi2 20-80 and match_probability 0.5-0.95: all 480 landmarks
+# in both, no duplicate, no phantom. With them goes the sensor's reach, its range limits, as a
+# limit (a point in reach that a scan does not see is not there): use ``source_settings``,
+# since reach_is_limit without a reach does nothing.
+SOURCE_SETTINGS = {"prune_after": 15, "new_chi2": 60.0, "match_probability": 0.9, "reach_is_limit": True}
 
 MATCH_M = 0.1                               # a map point this near a true landmark is it: half the spacing
 NEES_HI_1 = float(chi2.ppf(0.975, 3))       # one step's upper 97.5 % point, 3 dof

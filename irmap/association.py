@@ -47,8 +47,8 @@ def assign(d2: np.ndarray, gate: float, new_gate: float, log_det: np.ndarray | N
     d2 : (n_detections, n_landmarks) squared Mahalanobis distances, ``inf`` where a pair is
     incompatible; log_det : the same shape, ln |S| of each pair's innovation covariance (None:
     all alike). Returns, per detection, the landmark's column (or None) and what it is:
-    ``"matched"``, ``"new"`` (outside every landmark's ``new_gate``), ``"ambiguous"`` or
-    ``"unused"``.
+    ``"matched"``, ``"new"`` (outside the ``new_gate`` of every landmark that no other
+    detection was matched to), ``"ambiguous"`` or ``"unused"``.
 
     Only pairs inside ``gate`` can be matched, each landmark takes at most one detection, and
     as many detections are matched as can be; among such assignments the one of the least sum
@@ -57,9 +57,9 @@ def assign(d2: np.ndarray, gate: float, new_gate: float, log_det: np.ndarray | N
 
     With ``min_probability``, a matched pair is "ambiguous" (its column is returned, but it
     should not be fused) when its likelihood, exp(-(d2 + ln |S|) / 2), is less than that share
-    of the sum over its detection's gated pairs (the landmarks it might be): far sightings of
-    points closer together than the sensor resolves are set aside rather than pulling
-    neighbours into one.
+    of the sum over its detection's gated pairs with landmarks no other detection took (the
+    landmarks it might be): far sightings of points closer together than the sensor resolves
+    are set aside rather than pulling neighbours into one.
     """
     d2 = np.asarray(d2, dtype=float)
     n, m = d2.shape
@@ -77,7 +77,9 @@ def assign(d2: np.ndarray, gate: float, new_gate: float, log_det: np.ndarray | N
         k, mc = ok.shape
         gated = nll[ok]
         best = gated.min()
-        unmatched = gated.max() - best + gate + 1.0        # dearer than any gated pair
+        # leaving a detection unmatched must cost more than any rearrangement of the others can
+        # save (each of k pairs moves by at most the spread), so the most pairs are made
+        unmatched = k * (gated.max() - best) + 1.0
         cost = np.full((k, mc + k), 10 * unmatched)
         cost[:, :mc] = np.where(ok, nll - best, 10 * unmatched)
         cost[:, mc:].flat[::k + 1] = unmatched
@@ -87,14 +89,18 @@ def assign(d2: np.ndarray, gate: float, new_gate: float, log_det: np.ndarray | N
         for i, j in pairs:
             cols[rowl[i]] = candl[j]
         if min_probability is not None and pairs:
+            # the landmarks a detection might be: those it gates with that no other detection took
+            owner = np.full(mc, -1)
+            owner[[j for _, j in pairs]] = [i for i, _ in pairs]
+            mine = ok & ((owner < 0)[None, :] | (owner[None, :] == np.arange(k)[:, None]))
             # each row's likelihoods over its own best, so nothing underflows
-            w = np.exp(-0.5 * (nll - nll.min(axis=1, keepdims=True, initial=np.inf, where=ok)))
-            w[~ok] = 0.0
+            w = np.exp(-0.5 * (nll - nll.min(axis=1, keepdims=True, initial=np.inf, where=mine)))
+            w[~mine] = 0.0
             share = (w / w.sum(axis=1, keepdims=True)).tolist()
             ambiguous = {rowl[i] for i, j in pairs if share[i][j] < min_probability}
-    # a landmark another detection of this scan took is not this one (a scan sees it once):
-    # only the others can keep a detection from being new
-    taken = [j for j in cols if j is not None]
+    # a landmark another detection of this scan took (and is fused into) is not this one (a scan
+    # sees it once): only the others can keep a detection from being new
+    taken = [j for i, j in enumerate(cols) if j is not None and i not in ambiguous]
     if taken:
         free = d2.copy()
         free[:, taken] = np.inf

@@ -125,7 +125,8 @@ class Mapper:
     cylinder_radius_m : radius of cylinder landmarks (a detection may give its own)
     gate_probability, gate_chi2 : the association gate, as a probability or a chi-square value
         (2 dof; the value wins when both are given)
-    new_probability, new_chi2 : a detection starts a landmark only outside this wider gate
+    new_probability, new_chi2 : a detection starts a landmark only outside this wider gate of
+        every landmark that no other detection of the scan was fused into
     match_probability : a detection is fused only when its match has at least this share of
         the likelihood among the landmarks it gates with (None, the default: always; see
         :func:`irmap.association.assign`)
@@ -215,10 +216,10 @@ class Mapper:
         self._odometry: list[np.ndarray] = []
         self.reach_m = {}                    # type -> (nearest, farthest) range (m)
         for t, reach in (reach_m or {}).items():
-            near, far = (0.0, reach) if np.ndim(reach) == 0 else reach
-            if not 0.0 <= float(near) <= float(far):
+            pair = (0.0, reach) if np.ndim(reach) == 0 else tuple(reach) if np.shape(reach) == (2,) else None
+            if pair is None or not 0.0 <= float(pair[0]) <= float(pair[1]):
                 raise ValueError(f"reach_m[{t!r}]: expected a range or a (nearest, farthest) pair, got {reach!r}")
-            self.reach_m[t] = (float(near), float(far))
+            self.reach_m[t] = (float(pair[0]), float(pair[1]))
         self.gone_after = int(gone_after)
         self.reach_is_limit = bool(reach_is_limit)
         self.gone: list[int] = []
@@ -430,13 +431,13 @@ class Mapper:
         for j in fused:
             lms[j].misses = 0
         # in reach of its type (none: an empty one) and no unfused detection in its gate
-        none = (np.inf, -np.inf)
-        near, far = np.array([self.reach_m.get(t, none) for t in [lm.type for lm in lms]]).T
+        empty = (np.inf, -np.inf)                          # a type with no reach: never in it
+        near, far = np.array([self.reach_m.get(lm.type, empty) for lm in lms]).T
         zhat, sd = predicted[0][:, 0], 3.0 * np.sqrt(predicted[1][:, 0, 0])
-        open_ = [i for i, kind in enumerate(kinds) if kind != "matched"]
+        unfused = [i for i, kind in enumerate(kinds) if kind != "matched"]
         unseen = (zhat - sd >= near) & (zhat + sd <= far)
-        if open_:
-            unseen &= ~(d2[open_] <= self.gate).any(axis=0)
+        if unfused:
+            unseen &= ~(d2[unfused] <= self.gate).any(axis=0)
         missed = [j for j in np.flatnonzero(unseen).tolist()
                   if j not in fused and lms[j].type in ALL_ROUND and (lms[j].saved or self.reach_is_limit)]
         if not missed:

@@ -203,7 +203,8 @@ class Session:
 
 def _reach(detector: Detector) -> dict:
     """Per type, the nearest of the references' farthest ranges over their surfaces: any
-    surface of that type is seen nearer than this (a saved cylinder missed there is gone)."""
+    surface of that type is seen nearer than this (a saved cylinder predicted inside it by
+    three standard deviations and missed there is gone: see the Mapper's ``reach_m``)."""
     out = {}
     for v, lib in detector.libraries.items():
         for t in TARGET_TYPES:

@@ -617,6 +617,19 @@ def test_a_sighting_that_two_landmarks_explain_alike_is_ambiguous():
     assert assign(np.array([[1.0, 20.0]]), 9.21, 18.4, min_probability=0.8)[1] == ["matched"]
 
 
+def test_the_assignment_makes_the_most_pairs_and_counts_only_fused_landmarks_as_taken():
+    """A chain of three gated pairs is matched whole, though a cheaper two-pair assignment
+    exists; a broad landmark's ln |S| does not leave a detection with d2 0 unmatched (and so
+    new); a landmark whose match was ambiguous does not make its other candidate new; and
+    two detections each clearly the landmark the other did not take are not ambiguous."""
+    inf = math.inf
+    assert assign(np.array([[0.0, 9.0, inf], [inf, 0.0, 9.0], [9.0, inf, inf]]), 9.21, 18.4)[0] == [1, 2, 0]
+    assert assign(np.array([[0.0, 0.0], [0.0, inf]]), 9.21, 18.4,
+                  log_det=np.array([[0.0, 30.0], [30.0, 0.0]])) == ([1, 0], ["matched", "matched"])
+    assert assign(np.array([[1.0, 1.2], [12.0, 60.0]]), 9.21, 18.4, min_probability=0.8)[1] == ["ambiguous", "unused"]
+    assert assign(np.array([[1.0, 1.3], [1.3, 1.0]]), 9.21, 18.4, min_probability=0.8)[1] == ["matched", "matched"]
+
+
 def test_an_ambiguous_far_sighting_leaves_both_points_where_they_are():
     """Two points 10 cm apart, each seen once (2 deg bearing: 3.5 cm across), then 30 times
     from 4 m (0.5 deg: 3.5 cm across too), the sightings midway: without a floor they are
@@ -628,8 +641,7 @@ def test_an_ambiguous_far_sighting_leaves_both_points_where_they_are():
     for floor in (None, 0.8):
         m = Mapper("known", confirm_after=1, match_probability=floor)
         m.set_pose((0.0, 0.0, 0.0))
-        for _ in range(1):
-            m.update([Observation("point", *mm.point_h((0.0, 0.0, 0.0), p), near) for p in (a, b)])
+        m.update([Observation("point", *mm.point_h((0.0, 0.0, 0.0), p), near) for p in (a, b)])
         pose = (-3.0, 0.0, 0.0)
         m.set_pose(pose)
         for _ in range(30):
@@ -661,9 +673,21 @@ def test_a_point_unseen_in_reach_is_dropped_when_every_landmark_is_watched():
         kept[limit, reach] = any(np.hypot(*(e.mean - p)) < 0.05 for e in m.estimates())
         assert len(m.gone) == (0 if kept[limit, reach] else 1)
     assert kept == {(True, 3.0): False, (False, 3.0): True, (True, 1.5): True}
-    assert m.update([Observation("point", *mm.point_h(far, (1.6, 0.0)), r)]) == [None] and len(m.landmarks) == 2
+
+
+def test_a_detection_outside_a_limiting_reach_starts_no_landmark_and_bad_settings_are_refused():
+    r = np.diag([0.02 ** 2, math.radians(1.0) ** 2])
+    m = Mapper("known", confirm_after=1, reach_m={"point": (0.2, 1.5)}, reach_is_limit=True)
+    m.set_pose((0.0, 0.0, 0.0))
+    far, near, inside = (Observation("point", *mm.point_h((0.0, 0.0, 0.0), p), r) for p in ((1.6, 0.0), (0.1, 0.0), (1.0, 0.0)))
+    assert m.update([far, near]) == [None, None] and not m.landmarks
+    assert m.update([inside]) == [0]
     with pytest.raises(ValueError, match="match_probability"):
         Mapper("known", match_probability=1.5)
+    with pytest.raises(ValueError, match=r"reach_m\['point'\]"):
+        Mapper("known", reach_m={"point": (2.0, 1.0)})
+    with pytest.raises(ValueError, match=r"reach_m\['point'\]"):
+        Mapper("known", reach_m={"point": (0.1, 1.0, 2.0)})
 
 
 def test_a_tentative_landmark_seen_once_lets_its_pose_clone_go_but_stays():
