@@ -94,10 +94,12 @@ def assign(d2: np.ndarray, gate: float, new_gate: float, log_det: np.ndarray | N
             owner[[j for _, j in pairs]] = [i for i, _ in pairs]
             mine = ok & ((owner < 0)[None, :] | (owner[None, :] == np.arange(k)[:, None]))
             # each row's likelihoods over its own best, so nothing underflows
-            w = np.exp(-0.5 * (nll - nll.min(axis=1, keepdims=True, initial=np.inf, where=mine)))
-            w[~mine] = 0.0
-            share = (w / w.sum(axis=1, keepdims=True)).tolist()
-            ambiguous = {rowl[i] for i, j in pairs if share[i][j] < min_probability}
+            # (a row whose landmarks were all taken by others has none: it is in no pair)
+            lo = nll.min(axis=1, keepdims=True, initial=np.inf, where=mine)
+            with np.errstate(over="ignore", invalid="ignore"):
+                w = np.where(mine, np.exp(-0.5 * (nll - lo)), 0.0)
+            total = w.sum(axis=1)
+            ambiguous = {rowl[i] for i, j in pairs if w[i, j] < min_probability * total[i]}
     # a landmark another detection of this scan took (and is fused into) is not this one (a scan
     # sees it once): only the others can keep a detection from being new
     taken = [j for i, j in enumerate(cols) if j is not None and i not in ambiguous]

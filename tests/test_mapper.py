@@ -1,6 +1,7 @@
 """The EKF mapper on synthetic detections: known truth in, map out, in both modes."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -628,6 +629,14 @@ def test_the_assignment_makes_the_most_pairs_and_counts_only_fused_landmarks_as_
                   log_det=np.array([[0.0, 30.0], [30.0, 0.0]])) == ([1, 0], ["matched", "matched"])
     assert assign(np.array([[1.0, 1.2], [12.0, 60.0]]), 9.21, 18.4, min_probability=0.8)[1] == ["ambiguous", "unused"]
     assert assign(np.array([[1.0, 1.3], [1.3, 1.0]]), 9.21, 18.4, min_probability=0.8)[1] == ["matched", "matched"]
+    # a detection whose only candidate another took is new (a scan sees a landmark once), with
+    # no 0/0 on the way
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert assign(np.array([[0.5, 9.0], [1.0, inf]]), 9.21, 18.4, min_probability=0.8) == \
+            ([1, 0], ["matched", "matched"])
+        assert assign(np.array([[0.5, inf], [1.0, inf]]), 9.21, 18.4, min_probability=0.8) == \
+            ([0, None], ["matched", "new"])
 
 
 def test_an_ambiguous_far_sighting_leaves_both_points_where_they_are():
