@@ -467,10 +467,13 @@ def _datasets(ref: Section, where: str, base: Path) -> list[ReferenceFile]:
 
 
 def _detector_settings(d: Section) -> DetectorSettings:
-    """``detector:``: every key optional, each a positive number (:class:`DetectorSettings`)."""
+    """``detector:``: every key optional, each a positive number but ``narrow_faces``, a
+    choice (:class:`DetectorSettings`)."""
     values = {}
     for f in dataclasses.fields(DetectorSettings):
-        if d.has(f.name):
+        if f.name in DetectorSettings.CHOICES and d.has(f.name):
+            values[f.name] = d.choice(f.name, DetectorSettings.CHOICES[f.name])
+        elif d.has(f.name):
             values[f.name] = d.number(f.name, minimum=0.0, exclusive_minimum=True, maximum=1e6)
     d.done()
     try:

@@ -12,7 +12,8 @@ costs, with the temperature learned on the references, is the posterior over typ
 
 A wall's references hold where the beam lies all on it, so a wall is fitted again away from
 its ends; a face narrower than the beam, or seen with its normal near an end, fits no
-reference, and its detection's covariance says so. A thin pole in front of a wall (a pipe)
+reference, and its detection's covariance says so (or, with ``narrow_faces: fitted``, it is
+fitted through its window between its two cliffs: :mod:`irmap.face`). A thin pole in front of a wall (a pipe)
 is a narrow hump on the wall's broad one: where nothing else fits, it is fitted on its top
 with the wall's light as a constant background.
 
@@ -43,6 +44,7 @@ from .classify.base import summarize
 from .classify.best import FitDetail, Prepared, TemplateFit
 from .classify.calibration import Calibration, calibrate, _log_softmax
 from .detection import UNDECIDED, Detection
+from .face import beam_width_bound_rad, fit_face, point_widths, wider_than_a_point
 from .references import ReferenceLibrary
 from .segmentation import Return, returns
 
@@ -160,9 +162,18 @@ class DetectorSettings:
     #                                         whose bearing is within this of their valley
     narrow_top_fraction: float = 0.5        # a pole's hump on a background is fitted where it reads this much of its peak
     narrow_rms_factor: float = 2.5          # ... to this many times the ordinary residual allowance
+    narrow_faces: str = "cut-short"         # a face that fits no plane reference: undecided, or "fitted"
+    #                                         through its window (irmap.face; see docs/mapping.md)
+
+    CHOICES = {"narrow_faces": ("cut-short", "fitted")}
 
     def __post_init__(self):
+        for name, options in self.CHOICES.items():
+            if getattr(self, name) not in options:
+                raise ValueError(f"detector.{name} must be one of {', '.join(options)}, not {getattr(self, name)!r}")
         for f in dataclasses.fields(self):
+            if f.name in self.CHOICES:
+                continue
             v = getattr(self, f.name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"detector.{f.name} must be a positive number, not {v!r}")
@@ -251,6 +262,14 @@ class Detector:
                 if "cylinder" in v.types}                   # every cylinder reference's sensors (n s, w)
         self._widest_top = {v: int(_top(r, r > 0, self.narrow_top_fraction).sum(axis=1).max()) for v, r in rows.items()}
         self._cylinder_peaks = {v: libraries[v]["cylinder"].scans.max(axis=(1, 2)) for v in rows}   # (k,)
+        # the widest beam each variant's point references allow (a face's cliffs are fitted with it)
+        self._beam_bound_rad = {v: beam_width_bound_rad(self.window_rad, np.concatenate(
+            [lib[t].scans for t in ("edge", "cylinder") if t in v.types])) for v, lib in libraries.items()
+            if "plane" in v.types and not v.edge_orientation_rad}
+        # how wide a point's hump can be at each brightness, over every variant's point references
+        self._point_widths = point_widths(self.window_rad, np.concatenate(
+            [lib[t].scans.reshape(-1, lib[t].scans.shape[-1]) for v, lib in libraries.items()
+             if not v.edge_orientation_rad for t in ("edge", "cylinder") if t in v.types])[:, None, :])
 
     def levels(self) -> dict:
         """The levels derived from the references, in volts (for the session log and docs)."""
@@ -391,6 +410,12 @@ class Detector:
                 plane = self._best(sub, away, ("plane",), turned=False, summary=summary, only=found.variant)
                 if plane is not None:
                     found = plane._replace(per_type=found.per_type)      # the types as the whole return has them
+        if (found is None or found.rms_v > limit) and self.settings.narrow_faces == "fitted" \
+                and all(not (h.lo_valley or h.hi_valley) for h in ret.humps):
+            # a face narrower than the references' hump, between two cliffs into nothing
+            face = self._face(sub, mask, centre, limit)
+            if face is not None:
+                return face
         if (found is None or found.rms_v > limit) and sub.shape[0] > 1:
             # a thin pole standing in front of a wall: its narrow hump on the wall's broad one
             # (only with a pair: one sensor has no parallax to tell the pole's range, and the
@@ -430,6 +455,49 @@ class Detector:
         cov = cov * near_limit(rms, limit)
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
                              variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
+
+    def _face(self, sub, mask, centre_rad, limit_v) -> RoomDetection | None:
+        """A wall seen only between two ends (a pillar's face), or None: each unturned variant's
+        plane references through the face's window (:func:`irmap.face.fit_face`). The best
+        fit must be inside the residual limit and see the face's normal (its bearing between
+        the ends, as the sensors' mean has them: a face seen from past its end gives its slope
+        alone, and bearings 4-8 deg off), be wider than a point's hump as bright
+        (:func:`irmap.face.wider_than_a_point`: a far edge's hump fits a window as well), and
+        no other variant may fit inside the limit at a
+        range more than three standard deviations away (range and reflectivity trade off
+        over so narrow a view: a painted face at 60 cm fits wood at 51). Its covariance is
+        the fit's, with the references' error between grid ranges, grown as the residual
+        nears the limit (:func:`near_limit`); the floors of a face cut short come after
+        (:meth:`_cut_short`)."""
+        fits = []
+        for variant, lib in self.libraries.items():
+            if variant.edge_orientation_rad or "plane" not in variant.types:
+                continue
+            refs = lib["plane"]
+            fit = fit_face(self.window_rad, sub, mask, refs.scans, refs.range_m, lib.saturation_v,
+                           self._beam_bound_rad[variant])
+            if fit is not None and fit.rms_v < limit_v:
+                fits.append((fit, variant))
+        if not fits:
+            return None
+        fits.sort(key=lambda f: f[0].rms_v)
+        (fit, variant), others = fits[0], fits[1:]
+        lo, hi = fit.ends_rad.mean(axis=0)
+        if not lo < fit.azimuth_rad < hi:
+            return None
+        if fit.beam_rad >= 0.99 * self._beam_bound_rad[variant]:
+            return None                     # cliffs softer than any beam the references allow
+        if not wider_than_a_point(fit.ends_rad, np.where(mask, sub, -np.inf).max(axis=1), self._point_widths):
+            return None
+        cal = self.calibrations[variant]
+        cov = fit.covariance + np.diag([cal.range_var_m2[_PLANE], cal.azimuth_var_rad2[_PLANE]]) / _GAP_SHRINK
+        cov = cov * near_limit(fit.rms_v, limit_v)
+        for other, _ in others:
+            if abs(other.range_m - fit.range_m) > 3.0 * math.sqrt(cov[0, 0] + other.covariance[0, 0]
+                                                                  + self.narrow_face_range_var_m2):
+                return None
+        return RoomDetection("plane", fit.range_m, wrap(centre_rad + fit.azimuth_rad), np.array([0.9, 0.0, 0.05, 0.05]),
+                             cov, variant.name, 0.0, fit.rms_v, float(sub.max()))
 
     def _narrow_on_background(self, sub, mask, centre_rad, limit_v) -> RoomDetection | None:
         """A cylinder's narrow hump standing on a broader one (a pipe in front of a wall), or None.

@@ -196,3 +196,15 @@ def test_saved_maps_are_read_and_bad_ones_named_in_one_line(tmp_path):
         with pytest.raises(ConfigError) as exc:
             load_session(room, overrides)
         assert message in str(exc.value) and "\n" not in str(exc.value), (overrides, str(exc.value))
+
+
+@pytest.mark.parametrize("item,message", [
+    ("detector.narrow_faces=sideways", r"detector\.narrow_faces: expected one of cut-short, fitted, got 'sideways'"),
+    ("detector.floor_sigmas=-1", r"detector\.floor_sigmas: expected a value > 0"),
+])
+def test_bad_detector_settings_name_the_key(item, message):
+    from irmap.session import load_session
+
+    with pytest.raises(ConfigError, match=message):
+        load_session(default_config_path("room.yaml"), [item])
+    assert load_session(default_config_path("room.yaml"), ["detector.narrow_faces=fitted"]).detector.narrow_faces == "fitted"

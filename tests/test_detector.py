@@ -16,8 +16,9 @@ import math
 
 import numpy as np
 import pytest
-from shapely.geometry import LineString, Point
+from shapely.geometry import LineString, Point, Polygon
 
+from irmap.detection import UNDECIDED
 from irmap.detector import Detector, RoomDetection, Spread, Variant, near_limit
 from irmap.session import build_detector, load_session
 from irmap_robot.geometry import difference
@@ -506,3 +507,64 @@ def test_workers_given_up_on_while_their_pool_is_made_do_not_linger(monkeypatch)
     assert got == list(range(400)) and counts == {"here": 400, "workers": 0}
     assert children[300] == []
     assert multiprocessing.active_children() == []
+
+
+# -- a face narrower than the references' hump, between two cliffs ---------------------------
+@pytest.fixture(scope="module")
+def fitted(cache):
+    """The room's detector with ``detector.narrow_faces: fitted``."""
+    return build_detector(load_session(ROOM, ["detector.narrow_faces=fitted"]))
+
+
+@pytest.mark.parametrize("seed", [None, 4])
+@pytest.mark.parametrize("x_m", [1.5, 1.75])
+def test_a_pillars_face_seen_from_over_its_end_is_a_plane_at_its_normal(cfg, det, fitted, seed, x_m):
+    """The corridor's pillar: 30 cm square, 15 cm off a painted wall, the table 40 cm out from
+    its face and over one end of it (x 1.5 m) or 5 cm in from the other (1.75 m). The face is
+    seen from its normal to 37 or 29 deg past it, between two cliffs: no plane reference has
+    so narrow a hump, and the return is undecided (``narrow_faces: cut-short``, the default).
+    Fitted through the face's window (``fitted``) it is the face at 40 cm, its normal
+    straight down (-90 deg); an edge found is at a corner of the face."""
+    paint = cfg.targets.materials["white_paint"]
+    corners = [(1.5, 0.45), (1.8, 0.45)]
+    w = World.from_shapes([(LineString([(0.0, 0.0), (3.3, 0.0)]), paint),
+                           (Polygon([(1.5, 0.15), (1.8, 0.15), *corners[::-1]]), paint)])
+    pose = (x_m, 0.85, 0.0)
+    assert [d.type for d in detect(cfg, det, w, pose, seed)] == [UNDECIDED]
+    found = detect(cfg, fitted, w, pose, seed)
+    faces = of_type(found, "plane")
+    assert len(faces) == 1 and not of_type(found, UNDECIDED)
+    assert faces[0].range_m == pytest.approx(0.40, abs=0.005)
+    assert abs(math.degrees(difference(faces[0].azimuth_rad, -math.pi / 2))) < 1.0
+    for e in of_type(found, "edge"):
+        assert min(np.hypot(*(world_point(pose, e) - c)) for c in corners) < 0.03
+
+
+def test_the_face_fit_recovers_the_faces_range_normal_ends_and_beam_from_its_own_model(det):
+    """An identity: a scan made by the face model itself (a plane reference between two
+    grid ranges, shifted, through a window of known ends and beam, with the references'
+    noise) gives back what made it."""
+    from scipy.special import ndtr
+    from irmap.face import fit_face
+
+    variant = next(v for v in det.libraries if v.name == "white_paint/r4.8cm")
+    lib = det.libraries[variant]
+    refs = lib["plane"]
+    x = det.window_rad
+    j, frac, phi, sigma = 8, 0.4, math.radians(3.0), math.radians(2.5)
+    r_true = refs.range_m[j] + frac * (refs.range_m[j + 1] - refs.range_m[j])
+    ends = np.radians([[-16.0, 21.0], [-12.0, 25.0]])
+    rng = np.random.default_rng(7)
+    scan_v = np.zeros((2, x.size))
+    for k in range(2):
+        ref = (1 - frac) * refs.scans[j, k] + frac * refs.scans[j + 1, k]
+        window = ndtr((x - ends[k, 0]) / sigma) * ndtr((ends[k, 1] - x) / sigma)
+        scan_v[k] = window * np.interp(x - phi, x, ref) + rng.normal(0.0, det.noise_v, x.size)
+    mask = scan_v > det.floor_v
+    fit = fit_face(x, scan_v, mask, refs.scans, refs.range_m, lib.saturation_v, det._beam_bound_rad[variant])
+    sd = np.sqrt(np.diag(fit.covariance))
+    assert abs(fit.range_m - r_true) < 4 * sd[0] and sd[0] < 0.002
+    assert abs(fit.azimuth_rad - phi) < 4 * sd[1] and sd[1] < math.radians(0.3)
+    assert np.allclose(fit.ends_rad, ends, atol=math.radians(0.3))
+    assert fit.beam_rad == pytest.approx(sigma, rel=0.1)
+    assert fit.rms_v == pytest.approx(det.noise_v, rel=0.2)
