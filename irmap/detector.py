@@ -467,8 +467,8 @@ class Detector:
         range more than three standard deviations away (range and reflectivity trade off
         over so narrow a view: a painted face at 60 cm fits wood at 51). Its covariance is
         the fit's, with the references' error between grid ranges, grown as the residual
-        nears the limit (:func:`near_limit`); the floors of a face cut short come after
-        (:meth:`_cut_short`)."""
+        nears the limit (:func:`near_limit`), and never below the floors of a face cut
+        short and narrow (:meth:`_cut_short`)."""
         fits = []
         for variant, lib in self.libraries.items():
             if variant.edge_orientation_rad or "plane" not in variant.types:
@@ -492,6 +492,9 @@ class Detector:
         cal = self.calibrations[variant]
         cov = fit.covariance + np.diag([cal.range_var_m2[_PLANE], cal.azimuth_var_rad2[_PLANE]]) / _GAP_SHRINK
         cov = cov * near_limit(fit.rms_v, limit_v)
+        # a face fitted through its window is one cut short, and narrow: the floors of both
+        cov[0, 0] = max(cov[0, 0], self.narrow_face_range_var_m2)
+        cov[1, 1] = max(cov[1, 1], self.cut_short_azimuth_var_rad2)
         for other, _ in others:
             if abs(other.range_m - fit.range_m) > 3.0 * math.sqrt(cov[0, 0] + other.covariance[0, 0]
                                                                   + self.narrow_face_range_var_m2):
