@@ -166,39 +166,12 @@ def fit_face(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarray, refs_
 
     slopes = np.gradient(refs_v, step, axis=-1)                                # d R / d theta (n, s, w)
 
-    def parts(p):
-        """Per sensor: the model on its masked positions and its derivatives in every parameter."""
-        r, phi, sigma = p[0], p[1], math.exp(p[-1])
-        i = int(np.clip(np.searchsorted(range_m, r) - 1, 0, n - 2))
-        gap = range_m[i + 1] - range_m[i]
-        f = (r - range_m[i]) / gap
-        out = []
-        for k in range(s):
-            x = window_rad[cols[k]]
-            lo_k, hi_k = (x - p[2 + 2 * k]) / sigma, (p[3 + 2 * k] - x) / sigma
-            up, down = ndtr(lo_k), ndtr(hi_k)
-            win = up * down
-            ra, rb = (np.interp(x - phi, window_rad, refs_v[q, k], left=0.0, right=0.0) for q in (i, i + 1))
-            ref = ra * (1.0 - f) + rb * f
-            slope = np.interp(x - phi, window_rad, slopes[i, k] * (1.0 - f) + slopes[i + 1, k] * f, left=0.0, right=0.0)
-            value = win * ref
-            live = value < saturation_v                                        # clipped: no derivative
-            jac = np.zeros((x.size, p.size))
-            jac[:, 0] = win * (rb - ra) / gap
-            jac[:, 1] = -win * slope
-            pdf_lo, pdf_hi = np.exp(-0.5 * lo_k ** 2), np.exp(-0.5 * hi_k ** 2)
-            jac[:, 2 + 2 * k] = -pdf_lo * down * ref / (sigma * math.sqrt(2 * math.pi))
-            jac[:, 3 + 2 * k] = up * pdf_hi * ref / (sigma * math.sqrt(2 * math.pi))
-            jac[:, -1] = -(pdf_lo * lo_k * down + up * pdf_hi * hi_k) * ref / math.sqrt(2 * math.pi)
-            jac[~live] = 0.0
-            out.append((np.minimum(value, saturation_v), jac))
-        return out
-
     def residual(p):
-        return np.concatenate([m for m, _ in parts(p)]) - observed
+        return np.concatenate([m for m, _ in model(p, window_rad, cols, refs_v, slopes, range_m, saturation_v)]) \
+            - observed
 
     def jacobian(p):
-        return np.concatenate([j for _, j in parts(p)])
+        return np.concatenate([j for _, j in model(p, window_rad, cols, refs_v, slopes, range_m, saturation_v)])
 
     observed = np.concatenate(obs)
     x0 = np.r_[r0, phi0, ends0.ravel(), math.log(beam0)]
@@ -223,3 +196,37 @@ def fit_face(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarray, refs_
     cov = ss / (m - x0.size) * (1.0 + rho) / (1.0 - rho) * np.linalg.inv(info)[:2, :2]
     return FaceFit(math.sqrt(ss / m), float(fit.x[0]), float(fit.x[1]), cov,
                    fit.x[2:2 + 2 * s].reshape(s, 2), math.exp(float(fit.x[-1])))
+
+
+def model(p: np.ndarray, window_rad: np.ndarray, cols: list, refs_v: np.ndarray, slopes: np.ndarray,
+          range_m: np.ndarray, saturation_v: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The face model (see the module) at ``p = (r, phi, a_0, b_0, ..., ln sigma)``, sensor by
+    sensor on its positions ``cols[k]`` of ``window_rad``: (readings (c_k,), their derivatives
+    in every parameter (c_k, len(p))), clipped at ``saturation_v`` (no derivative there).
+    ``slopes`` is d refs_v / d theta, as ``refs_v (n, s, w)`` at ``range_m (n,)``."""
+    n = range_m.size
+    r, phi, sigma = p[0], p[1], math.exp(p[-1])
+    i = int(np.clip(np.searchsorted(range_m, r) - 1, 0, n - 2))
+    gap = range_m[i + 1] - range_m[i]
+    f = (r - range_m[i]) / gap
+    out = []
+    for k, c in enumerate(cols):
+        x = window_rad[c]
+        lo_k, hi_k = (x - p[2 + 2 * k]) / sigma, (p[3 + 2 * k] - x) / sigma
+        up, down = ndtr(lo_k), ndtr(hi_k)
+        win = up * down
+        ra, rb = (np.interp(x - phi, window_rad, refs_v[q, k], left=0.0, right=0.0) for q in (i, i + 1))
+        ref = ra * (1.0 - f) + rb * f
+        slope = np.interp(x - phi, window_rad, slopes[i, k] * (1.0 - f) + slopes[i + 1, k] * f, left=0.0, right=0.0)
+        value = win * ref
+        live = value < saturation_v                                            # clipped: no derivative
+        jac = np.zeros((x.size, p.size))
+        jac[:, 0] = win * (rb - ra) / gap
+        jac[:, 1] = -win * slope
+        pdf_lo, pdf_hi = np.exp(-0.5 * lo_k ** 2), np.exp(-0.5 * hi_k ** 2)
+        jac[:, 2 + 2 * k] = -pdf_lo * down * ref / (sigma * math.sqrt(2 * math.pi))
+        jac[:, 3 + 2 * k] = up * pdf_hi * ref / (sigma * math.sqrt(2 * math.pi))
+        jac[:, -1] = -(pdf_lo * lo_k * down + up * pdf_hi * hi_k) * ref / math.sqrt(2 * math.pi)
+        jac[~live] = 0.0
+        out.append((np.minimum(value, saturation_v), jac))
+    return out

@@ -568,3 +568,27 @@ def test_the_face_fit_recovers_the_faces_range_normal_ends_and_beam_from_its_own
     assert np.allclose(fit.ends_rad, ends, atol=math.radians(0.3))
     assert fit.beam_rad == pytest.approx(sigma, rel=0.1)
     assert fit.rms_v == pytest.approx(det.noise_v, rel=0.2)
+
+
+def test_the_face_models_jacobian_equals_its_finite_differences():
+    """The analytic derivatives of the face model in range, normal, each end and the beam's
+    log-width against central differences, on smooth plane references (Gaussian humps whose
+    height falls with range) on a fine grid."""
+    from irmap.face import model
+
+    x = np.radians(np.arange(-60.0, 60.0001, 0.05))
+    range_m = np.array([0.3, 0.4, 0.5])
+    refs = np.stack([[a * np.exp(-0.5 * ((x - d) / math.radians(25.0)) ** 2) for d in (-0.02, 0.02)]
+                     for a in (6.0, 3.5, 2.0)])                                  # (3, 2, w)
+    slopes = np.gradient(refs, x[1] - x[0], axis=-1)
+    cols = [np.nonzero(np.abs(x) < math.radians(40.0))[0]] * 2
+    p = np.array([0.43, math.radians(4.0), *np.radians([-15.0, 18.0, -12.0, 21.0]), math.log(math.radians(2.5))])
+    jac = np.concatenate([j for _, j in model(p, x, cols, refs, slopes, range_m, 10.0)])
+    h = 1e-5
+    for c in range(p.size):
+        up, down = p.copy(), p.copy()
+        up[c] += h
+        down[c] -= h
+        fd = (np.concatenate([v for v, _ in model(up, x, cols, refs, slopes, range_m, 10.0)])
+              - np.concatenate([v for v, _ in model(down, x, cols, refs, slopes, range_m, 10.0)])) / (2 * h)
+        assert np.abs(fd - jac[:, c]).max() < 2e-3 * np.abs(jac[:, c]).max(), c
