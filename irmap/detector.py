@@ -262,6 +262,11 @@ class Detector:
                 if "cylinder" in v.types}                   # every cylinder reference's sensors (n s, w)
         self._widest_top = {v: int(_top(r, r > 0, self.narrow_top_fraction).sum(axis=1).max()) for v, r in rows.items()}
         self._cylinder_peaks = {v: libraries[v]["cylinder"].scans.max(axis=(1, 2)) for v in rows}   # (k,)
+        if st.narrow_faces == "fitted":
+            self._face_levels(libraries)
+
+    def _face_levels(self, libraries) -> None:
+        """What :meth:`_face` reads off the references."""
         # the widest beam each variant's point references allow (a face's cliffs are fitted with it)
         self._beam_bound_rad = {v: beam_width_bound_rad(self.window_rad, np.concatenate(
             [lib[t].scans for t in ("edge", "cylinder") if t in v.types])) for v, lib in libraries.items()
@@ -269,7 +274,7 @@ class Detector:
         # how wide a point's hump can be at each brightness, over every variant's point references
         self._point_widths = point_widths(self.window_rad, np.concatenate(
             [lib[t].scans.reshape(-1, lib[t].scans.shape[-1]) for v, lib in libraries.items()
-             if not v.edge_orientation_rad for t in ("edge", "cylinder") if t in v.types])[:, None, :])
+             if not v.edge_orientation_rad for t in ("edge", "cylinder") if t in v.types]))
 
     def levels(self) -> dict:
         """The levels derived from the references, in volts (for the session log and docs)."""

@@ -51,6 +51,16 @@ class FaceFit(NamedTuple):
     beam_rad: float
 
 
+def _half_height_widths(window_rad: np.ndarray, refs_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every hump of ``refs_v (..., w)`` on ``window_rad (w,)`` that reads above zero: its peak
+    (V) and its width (rad) at half that peak."""
+    step = float(window_rad[1] - window_rad[0])
+    rows = refs_v.reshape(-1, refs_v.shape[-1])
+    peaks = rows.max(axis=1)
+    keep = peaks > 0
+    return peaks[keep], np.count_nonzero(rows[keep] >= 0.5 * peaks[keep, None], axis=1) * step
+
+
 def beam_width_bound_rad(window_rad: np.ndarray, refs_v: np.ndarray) -> float:
     """The widest beam (sigma, rad) that the point references ``refs_v (n, s, w)`` on
     ``window_rad (w,)`` allow: twice the narrowest of their humps, as a Gaussian's sigma from
@@ -58,31 +68,20 @@ def beam_width_bound_rad(window_rad: np.ndarray, refs_v: np.ndarray) -> float:
     the point's own extent; but a sensor whose output has an offset below zero (the built-in
     one's, -0.85 V) cuts a faint hump's skirts off, so the reading is narrower than the beam
     (a face's cliffs on the built-in rig fit a sigma 1.4 times the narrowest hump's)."""
-    step = float(window_rad[1] - window_rad[0])
-    rows = refs_v.reshape(-1, refs_v.shape[-1])
-    widths = []
-    for v in rows:
-        top = float(v.max())
-        if top <= 0:
-            continue
-        widths.append(np.count_nonzero(v >= 0.5 * top) * step / 2.0)
-    return 2.0 * min(widths) / _HALF_WIDTH_SIGMAS if widths else 0.0
+    _, widths = _half_height_widths(window_rad, refs_v)             # full widths: twice the half
+    return float(widths.min()) / _HALF_WIDTH_SIGMAS if widths.size else 0.0
 
 
 def point_widths(window_rad: np.ndarray, refs_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """What a point's hump can look like: the peaks (V, ascending) of the point references
-    ``refs_v (n, s, w)`` on ``window_rad (w,)``, sensor by sensor, and the widest half-height
+    ``refs_v (..., w)`` on ``window_rad (w,)``, sensor by sensor, and the widest half-height
     width (rad) among the humps no brighter than each. A point's return is narrow only at
     a distance: near, bright and saturated, an edge's hump is wider than a far wall's face,
     so a face is told from a point by its width at its own brightness
     (:func:`wider_than_a_point`)."""
-    step = float(window_rad[1] - window_rad[0])
-    rows = refs_v.reshape(-1, refs_v.shape[-1])
-    peaks = rows.max(axis=1)
-    keep = peaks > 0
-    widths = np.count_nonzero(rows[keep] >= 0.5 * peaks[keep, None], axis=1) * step
-    order = np.argsort(peaks[keep], kind="stable")
-    return peaks[keep][order], np.maximum.accumulate(widths[order])
+    peaks, widths = _half_height_widths(window_rad, refs_v)
+    order = np.argsort(peaks, kind="stable")
+    return peaks[order], np.maximum.accumulate(widths[order])
 
 
 def wider_than_a_point(ends_rad: np.ndarray, peaks_v: np.ndarray, widths: tuple[np.ndarray, np.ndarray]) -> bool:
@@ -117,12 +116,12 @@ def _crossings(window_rad: np.ndarray, v: np.ndarray, on: np.ndarray, fraction: 
 
 
 def fit_face(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarray, refs_v: np.ndarray,
-             range_m: np.ndarray, saturation_v: float, beam_bound_rad: float,
-             search_rad: float = math.radians(30.0)) -> FaceFit | None:
+             range_m: np.ndarray, saturation_v: float, beam_bound_rad: float) -> FaceFit | None:
     """The best face (see the module) for ``scan_v (s, w)`` on ``mask (s, w)``, from the plane
     references ``refs_v (n, s, w)`` at ``range_m (n,)`` on ``window_rad (w,)`` (evenly
     spaced, 0 at the centre), clipped at ``saturation_v``; the beam no wider than
-    ``beam_bound_rad``; the normal searched within ``search_rad`` of the middle of the face.
+    ``beam_bound_rad``. The normal is searched between the face's ends (where its readings
+    halve), and the normal and ends move by at most half the face's width.
 
     None where a sensor's return does not fall to half its height inside the mask on both
     sides (no ends to see), or nothing is left to fit."""
@@ -143,8 +142,9 @@ def fit_face(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarray, refs_
     cols = [np.nonzero(mask[k])[0] for k in range(s)]
     obs = [scan_v[k, c] for k, c in enumerate(cols)]
 
-    # coarse: the normal's bearing every half beam about the face's middle, the ends at the half levels
+    # coarse: the normal's bearing every half beam between the ends, the ends at the half levels
     middle = float(ends0.mean())
+    search_rad = 0.5 * float(np.mean(ends0[:, 1] - ends0[:, 0]))
     stride = max(1, int(0.5 * beam0 / step))                    # half a beam: the refinement does the rest
     shifts = np.arange(round((middle - search_rad) / step), round((middle + search_rad) / step) + 1, stride)
     num = np.zeros((n - 1, shifts.size))
@@ -166,12 +166,22 @@ def fit_face(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarray, refs_
 
     slopes = np.gradient(refs_v, step, axis=-1)                                # d R / d theta (n, s, w)
 
+    last: dict = {}
+
+    def at(p):
+        """The model's readings and Jacobian at ``p``, once for least_squares' two calls there."""
+        key = p.tobytes()
+        if key not in last:
+            out = model(p, window_rad, cols, refs_v, slopes, range_m, saturation_v)
+            last.clear()
+            last[key] = np.concatenate([v for v, _ in out]), np.concatenate([j for _, j in out])
+        return last[key]
+
     def residual(p):
-        return np.concatenate([m for m, _ in model(p, window_rad, cols, refs_v, slopes, range_m, saturation_v)]) \
-            - observed
+        return at(p)[0] - observed
 
     def jacobian(p):
-        return np.concatenate([j for _, j in model(p, window_rad, cols, refs_v, slopes, range_m, saturation_v)])
+        return at(p)[1]
 
     observed = np.concatenate(obs)
     x0 = np.r_[r0, phi0, ends0.ravel(), math.log(beam0)]

@@ -540,17 +540,17 @@ def test_a_pillars_face_seen_from_over_its_end_is_a_plane_at_its_normal(cfg, det
         assert min(np.hypot(*(world_point(pose, e) - c)) for c in corners) < 0.03
 
 
-def test_the_face_fit_recovers_the_faces_range_normal_ends_and_beam_from_its_own_model(det):
+def test_the_face_fit_recovers_the_faces_range_normal_ends_and_beam_from_its_own_model(fitted):
     """An identity: a scan made by the face model itself (a plane reference between two
     grid ranges, shifted, through a window of known ends and beam, with the references'
     noise) gives back what made it."""
     from scipy.special import ndtr
     from irmap.face import fit_face
 
-    variant = next(v for v in det.libraries if v.name == "white_paint/r4.8cm")
-    lib = det.libraries[variant]
+    variant = next(v for v in fitted.libraries if v.name == "white_paint/r4.8cm")
+    lib = fitted.libraries[variant]
     refs = lib["plane"]
-    x = det.window_rad
+    x = fitted.window_rad
     j, frac, phi, sigma = 8, 0.4, math.radians(3.0), math.radians(2.5)
     r_true = refs.range_m[j] + frac * (refs.range_m[j + 1] - refs.range_m[j])
     ends = np.radians([[-16.0, 21.0], [-12.0, 25.0]])
@@ -559,15 +559,15 @@ def test_the_face_fit_recovers_the_faces_range_normal_ends_and_beam_from_its_own
     for k in range(2):
         ref = (1 - frac) * refs.scans[j, k] + frac * refs.scans[j + 1, k]
         window = ndtr((x - ends[k, 0]) / sigma) * ndtr((ends[k, 1] - x) / sigma)
-        scan_v[k] = window * np.interp(x - phi, x, ref) + rng.normal(0.0, det.noise_v, x.size)
-    mask = scan_v > det.floor_v
-    fit = fit_face(x, scan_v, mask, refs.scans, refs.range_m, lib.saturation_v, det._beam_bound_rad[variant])
+        scan_v[k] = window * np.interp(x - phi, x, ref) + rng.normal(0.0, fitted.noise_v, x.size)
+    mask = scan_v > fitted.floor_v
+    fit = fit_face(x, scan_v, mask, refs.scans, refs.range_m, lib.saturation_v, fitted._beam_bound_rad[variant])
     sd = np.sqrt(np.diag(fit.covariance))
     assert abs(fit.range_m - r_true) < 4 * sd[0] and sd[0] < 0.002
     assert abs(fit.azimuth_rad - phi) < 4 * sd[1] and sd[1] < math.radians(0.3)
     assert np.allclose(fit.ends_rad, ends, atol=math.radians(0.3))
     assert fit.beam_rad == pytest.approx(sigma, rel=0.1)
-    assert fit.rms_v == pytest.approx(det.noise_v, rel=0.2)
+    assert fit.rms_v == pytest.approx(fitted.noise_v, rel=0.2)
 
 
 def test_the_face_models_jacobian_equals_its_finite_differences():
