@@ -56,18 +56,24 @@ class PoseCandidate:
 
 
 def local_map(scans, offset_m=(0.0, 0.0), radius_m: float = 0.048) -> list[tuple]:
-    """The detections of ``scans`` [(pose of the scan in the present robot frame (3,),
-    [Observation])] as landmarks in the present robot frame: (type, mean (2,), covariance,
-    foot (2,)): the foot is where a wall's sighting met it (a point's own position)."""
+    """The detections of ``scans`` as landmarks in the present robot frame: (type, mean (2,),
+    covariance, foot (2,)): the foot is where a wall's sighting met it (a point's own
+    position). A scan is (its pose in the present robot frame (3,), [Observation]) or (pose,
+    that pose's covariance (3, 3), [Observation]): the odometry's error since the scan, added
+    to its detections' covariances."""
     out = []
-    for rel, obs in scans:
+    for scan in scans:
+        rel, rel_cov, obs = scan if len(scan) == 3 else (scan[0], None, scan[1])
         for o in obs:
             if o.type not in LANDMARK_TYPES or not (math.isfinite(o.range_m) and math.isfinite(o.azimuth_rad)):
                 continue
             m = model(o.type)
             rad = (radius_m if o.radius_m is None else o.radius_m) if o.type == "cylinder" else 0.0
-            mean, _, gz = m.inverse(rel, (o.range_m, o.azimuth_rad), offset_m, rad)
-            mean, cov = m.canonical(mean, gz @ np.asarray(o.covariance, float) @ gz.T)
+            mean, gx, gz = m.inverse(rel, (o.range_m, o.azimuth_rad), offset_m, rad)
+            cov = gz @ np.asarray(o.covariance, float) @ gz.T
+            if rel_cov is not None:
+                cov = cov + gx @ np.asarray(rel_cov, float) @ gx.T
+            mean, cov = m.canonical(mean, cov)
             s = compose(rel, (*offset_m, 0.0))
             a = s[2] + o.azimuth_rad
             foot = s[:2] + o.range_m * np.array([math.cos(a), math.sin(a)]) if is_wall(o.type) else mean
@@ -86,11 +92,17 @@ def _two_point_pose(a, b, p, q) -> np.ndarray:
 
 def global_pose(scans, saved: list[LandmarkEstimate], offset_m=(0.0, 0.0), radius_m: float = 0.048,
                 gate_probability: float = 0.999, pose_sigma_m: float = 0.02, pose_sigma_deg: float = 1.0,
-                max_candidates: int = 20000) -> PoseCandidate | None:
+                max_candidates: int = 20000, reach_m: dict | None = None, hypotheses: int = 10) -> PoseCandidate | None:
     """The robot's pose in the map of ``saved`` landmarks from ``scans`` (see :func:`local_map`),
     or None when no candidate lays two local landmarks on the map. ``pose_sigma_*``: the
     slack given to a candidate pose when scoring it (a candidate comes from two or three
-    noisy detections, so it is only near the truth)."""
+    noisy detections, so it is only near the truth).
+
+    With ``reach_m`` (type -> (nearest, farthest) range), the ``hypotheses`` best distinct
+    candidates are refined and scored again, less one for each landmark a scan should have
+    seen from there (:func:`irmap.visibility.expected`) and did not: in a room with a
+    symmetry, two poses explain the same few detections, and what else each should have
+    seen tells them apart. ``inliers`` and ``runner_up`` are then those net scores."""
     local = local_map(scans, offset_m, radius_m)
     if len(local) < 2 or not saved:
         return None
@@ -135,18 +147,64 @@ def global_pose(scans, saved: list[LandmarkEstimate], offset_m=(0.0, 0.0), radiu
     if not cands:
         return None
     cands = np.array(cands[:max_candidates])
-    score = _inliers(cands, local, saved, gate, pose_sigma_m, math.radians(pose_sigma_deg))
+    slack_rad = math.radians(pose_sigma_deg)
+    score = _inliers(cands, local, saved, gate, pose_sigma_m, slack_rad)
     order = np.argsort(-score, kind="stable")
-    best = cands[order[0]]
-    # the runner-up: the best candidate that is not the same pose
-    far = (np.hypot(cands[:, 0] - best[0], cands[:, 1] - best[1]) > 0.3) | \
-          (np.abs(wrap(cands[:, 2] - best[2])) > math.radians(10.0))
-    runner = int(score[far].max()) if far.any() else 0
-    best = _refine(best, local, saved, gate)
     points = [item for item in local if not is_wall(item[0])]
-    on_points = int(_inliers(best[None, :], points, saved, gate, pose_sigma_m, math.radians(pose_sigma_deg))[0]) \
-        if points else 0
-    return PoseCandidate(best, int(score[order[0]]), runner, len(local), on_points)
+
+    def on_points(pose):
+        return int(_inliers(pose[None, :], points, saved, gate, pose_sigma_m, slack_rad)[0]) if points else 0
+
+    if reach_m is None:
+        best = cands[order[0]]
+        runner = _runner_up(cands, score, best)
+        best = _refine(best, local, saved, gate)
+        return PoseCandidate(best, int(score[order[0]]), runner, len(local), on_points(best))
+    tops = []
+    for i in order:
+        if all(_distinct(cands[i:i + 1], t)[0] for t in tops):
+            tops.append(cands[i])
+            if len(tops) == hypotheses:
+                break
+    tops = [_refine(t, local, saved, gate) for t in tops]
+    tops = np.array(tops)
+    net = _inliers(tops, local, saved, gate, pose_sigma_m, slack_rad) \
+        - np.array([_missed(t, scans, saved, offset_m, radius_m, reach_m, gate, pose_sigma_m, slack_rad) for t in tops])
+    k = int(np.argmax(net))
+    return PoseCandidate(tops[k], int(net[k]), _runner_up(tops, net, tops[k]), len(local), on_points(tops[k]))
+
+
+def _distinct(poses: np.ndarray, pose) -> np.ndarray:
+    """Which poses (k, 3) are not the same as ``pose``: 30 cm or 10 deg from it."""
+    return (np.hypot(poses[:, 0] - pose[0], poses[:, 1] - pose[1]) > 0.3) | \
+        (np.abs(wrap(poses[:, 2] - pose[2])) > math.radians(10.0))
+
+
+def _runner_up(poses: np.ndarray, score: np.ndarray, best) -> int:
+    """The best score of the poses that are not the same as ``best``."""
+    far = _distinct(poses, best)
+    return int(score[far].max()) if far.any() else 0
+
+
+def _missed(pose, scans, saved, offset_m, radius_m, reach_m, gate, slack_m, slack_rad) -> int:
+    """How many landmarks the scans, laid at ``pose`` (see :func:`local_map`), should have seen
+    (:func:`irmap.visibility.expected`) and have no detection of."""
+    from .visibility import expected
+
+    out = 0
+    for scan in scans:
+        rel, rel_cov = (scan[0], scan[1]) if len(scan) == 3 else (scan[0], None)
+        at = compose(pose, rel)
+        s = compose(at, (*offset_m, 0.0))[:2]
+        sd = slack_m if rel_cov is None else math.hypot(slack_m, math.sqrt(max(np.trace(rel_cov[:2, :2]), 0.0) / 2))
+        want = expected(s, saved, reach_m, sd)
+        if not want:
+            continue
+        items = local_map([scan], offset_m, radius_m)
+        for j in want:
+            if not items or _inliers(pose[None, :], items, [saved[j]], gate, slack_m, slack_rad)[0] == 0:
+                out += 1
+    return out
 
 
 def pose_inliers(pose, scans, saved: list[LandmarkEstimate], offset_m=(0.0, 0.0), radius_m: float = 0.048,

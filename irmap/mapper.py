@@ -54,37 +54,42 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from irmap_robot.geometry import between, compose, compose_jacobians, velocity_increment, wrap
+from irmap_robot.geometry import compose, compose_jacobians, inverse, velocity_increment, wrap
 
 from .association import assign, gate_value
 from .cleaning import Cleaning, clean
 from .filters import JointFilter, LandmarkFilters
 from .landmarks import ALL_ROUND, LANDMARK_TYPES, LandmarkEstimate, LandmarkModel, Observation, compatible, model
 from .motion import MotionNoise
+from .visibility import hidden
 
 __all__ = ["Observation", "LandmarkEstimate", "Mapper", "LANDMARK_TYPES", "compose", "compose_jacobians"]
 
 
 class _Feet:
-    """A wall's feet: where along its line each sighting fell, appended in amortised O(1) and
-    read as one array, so that a wall seen thousands of times costs the map no more a step."""
+    """A wall's feet: the points (world frame, m) where its sightings met its line, appended
+    in amortised O(1), so that a wall seen thousands of times costs the map no more a step.
+    They are kept as points, not as positions along the line, because a position along
+    depends on which way round the line is written (phi or phi + pi), and a wall through the
+    origin (rho near 0) may be written either way between two reads."""
 
     def __init__(self):
-        self._buf = np.empty(16)
+        self._buf = np.empty((16, 2))
         self._n = 0
 
-    def append(self, along_m: float) -> None:
-        if self._n == self._buf.size:
-            self._buf = np.concatenate([self._buf, np.empty(self._buf.size)])
-        self._buf[self._n] = along_m
+    def append(self, foot_m) -> None:
+        if self._n == len(self._buf):
+            self._buf = np.concatenate([self._buf, np.empty_like(self._buf)])
+        self._buf[self._n] = foot_m
         self._n += 1
 
     def __len__(self) -> int:
         return self._n
 
-    @property
-    def values(self) -> np.ndarray:
-        return self._buf[:self._n]
+    def along(self, phi_rad: float) -> np.ndarray:
+        """The feet's positions (n,) along a line of normal angle phi: -x sin phi + y cos phi."""
+        pts = self._buf[:self._n]
+        return -pts[:, 0] * math.sin(phi_rad) + pts[:, 1] * math.cos(phi_rad)
 
 
 @dataclass
@@ -112,14 +117,37 @@ class _Robot:
     row: int = -1                  # SLAM: the first row of its pose block
 
 
+@dataclass
+class _Kept:
+    """Localisation: a scan kept for the global search, with where the robot is now as seen
+    from that scan: ``now`` (3,), the odometry since it, and ``covariance`` (3, 3), the moves'
+    errors carried through their composition."""
+    observations: list
+    now: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    covariance: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+
+    def moved(self, u, cov) -> None:
+        fx, fu = compose_jacobians(self.now, u)
+        self.now = compose(self.now, u)
+        self.covariance = fx @ self.covariance @ fx.T + fu @ cov @ fu.T
+
+    def in_present_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """The scan's pose (3,) in the present robot frame and its covariance (3, 3)."""
+        x, y, th = self.now
+        c, s = math.cos(th), math.sin(th)
+        j = np.array([[-c, -s, s * x - c * y], [s, -c, c * x + s * y], [0.0, 0.0, -1.0]])   # d inverse / d now
+        return inverse(self.now), j @ self.covariance @ j.T
+
+
 class Mapper:
     """EKF feature mapper (see the module's docstring).
 
     Parameters
     ----------
-    mode : "slam", "known" or "localize" (the pose tracked in the fixed map of ``landmarks``,
-        relocalised from the last ``relocalise_scans`` scans when ``lost_after`` scans in a
-        row match none of their detections)
+    mode : "slam", "known" or "localize" (the pose tracked in the fixed map of ``landmarks``;
+        lost when ``lost_after`` scans in a row match none of their two or more detections,
+        and while lost searched for in the map from the scans since the first of those, at
+        most ``lost_window`` of them, laid together by the odometry between them)
     pose : (3,) robot 0's initial pose (x_m, y_m, theta_rad); pose_covariance : (3, 3)
     offset_m : the turntable's axis in the robot frame (forward, left), the same for every robot
     cylinder_radius_m : radius of cylinder landmarks (a detection may give its own)
@@ -148,7 +176,8 @@ class Mapper:
         with no mapped wall or cylinder in between; it did not when no detection was fused
         into it and none left unfused (ambiguous, or too near another landmark to be new)
         lies inside its gate. Other types are seen from some sides only, so their absence
-        says nothing. No ``reach_m``: nothing is dropped.
+        says nothing. No ``reach_m``: nothing is dropped; nor in localize mode, whose map is
+        fixed (a robot that does not know it is lost would drop what it is not looking at).
     reach_is_limit : ``reach_m`` is the sensor's own limit (a range-bearing sensor's range
         limits), not where a detector's references end: every landmark of those types is
         watched as a saved one is (one unseen in reach is a phantom, or a landmark made of two
@@ -163,7 +192,7 @@ class Mapper:
                  new_chi2: float | None = None, prune_after: int | None = None, forget_after: int = 100,
                  cleaning: Cleaning = Cleaning(), motion_noise: MotionNoise | None = None,
                  dense_update_max_states: int = 63, landmarks: list[LandmarkEstimate] | None = None,
-                 relocalise_scans: int = 5, lost_after: int = 2, relocalise_min_inliers: int = 4,
+                 lost_window: int = 20, lost_after: int = 2, relocalise_min_inliers: int = 4,
                  reach_m: dict | None = None, gone_after: int = 4, reach_is_limit: bool = False,
                  match_probability: float | None = None):
         if mode not in ("slam", "known", "localize"):
@@ -205,14 +234,17 @@ class Mapper:
         self._loose = LandmarkFilters()
         self._joint = JointFilter(dense_max=dense_update_max_states) if mode != "known" else None
         self._robots: list[_Robot] = []
-        # localisation: the last scans (odometry pose, detections) and how it went
-        self.relocalise_scans, self.lost_after = int(relocalise_scans), int(lost_after)
+        # localisation: the scans kept for a search, per robot, and how it went
+        self.lost_window, self.lost_after = int(lost_window), int(lost_after)
+        if self.lost_after < 1 or self.lost_window < self.lost_after:
+            raise ValueError(f"lost_after must be at least 1 and lost_window at least lost_after, "
+                             f"got {lost_after!r} and {lost_window!r}")
         self.relocalise_min_inliers = int(relocalise_min_inliers)
         self.status = "tracking"
         self.relocalisations: list[tuple[int, np.ndarray, int]] = []
         self.lost_scans = 0
         self._misses = 0
-        self._recent: list[tuple[np.ndarray, list[Observation]]] = []
+        self._kept: dict[int, list[_Kept]] = {}
         self._odometry: list[np.ndarray] = []
         self.reach_m = {}                    # type -> (nearest, farthest) range (m)
         for t, reach in (reach_m or {}).items():
@@ -296,6 +328,8 @@ class Mapper:
             covariance = self.motion_noise.covariance(u, dt_s)
         self._joint.move(self._robot(robot).row, u, covariance)
         self._odometry[robot] = compose(self._odometry[robot], u)
+        for kept in self._kept.get(robot, ()):
+            kept.moved(u, np.asarray(covariance, dtype=float))
 
     def drive(self, v_m_s: float, omega_rad_s: float, dt_s: float, covariance=None, robot: int = 0) -> None:
         """SLAM: a drive at forward speed v and turn rate omega for dt (an arc), with the
@@ -399,9 +433,10 @@ class Mapper:
         self._next_id = max(self._next_id, lm.id + 1)
         if saved.type_posterior is not None:
             lm.log_posterior = np.log(np.clip(np.asarray(saved.type_posterior, float), 1e-12, 1.0))
-        if m.angle is not None and saved.extent_m is not None:
+        if m.angle is not None and saved.extent_m is not None:       # its ends, on the line as saved
+            rho, phi = (float(v) for v in saved.mean)
             for along in saved.extent_m:
-                lm.extent.append(float(along))
+                lm.extent.append((rho * math.cos(phi) - along * math.sin(phi), rho * math.sin(phi) + along * math.cos(phi)))
         lm.saved = True
         if self.mode == "localize":
             lm.fixed = True
@@ -439,7 +474,8 @@ class Mapper:
         if unfused:
             unseen &= ~(d2[unfused] <= self.gate).any(axis=0)
         missed = [j for j in np.flatnonzero(unseen).tolist()
-                  if j not in fused and lms[j].type in ALL_ROUND and (lms[j].saved or self.reach_is_limit)]
+                  if j not in fused and lms[j].type in ALL_ROUND and (lms[j].saved or self.reach_is_limit)
+                  and not lms[j].fixed]          # localisation's map is fixed: a lost robot misses what it sees
         if not missed:
             return
         walls = [e for e in self.landmark_estimates() if e.type == "plane" and e.confirmed and e.extent_m] \
@@ -449,7 +485,7 @@ class Mapper:
         gone = []
         for j in missed:
             lm = lms[j]
-            if s is not None and self._hidden(s, self._block(lm)[0], walls, [(o, c) for o, c in poles if o is not lm]):
+            if s is not None and hidden(s, self._block(lm)[0], walls, [(c, o.radius_m) for o, c in poles if o is not lm]):
                 continue
             lm.misses += 1
             if lm.misses >= self.gone_after:
@@ -457,21 +493,6 @@ class Mapper:
         for lm in gone:
             self._drop(lm)
             self.gone.append(lm.id)
-
-    @staticmethod
-    def _hidden(s, p, walls: list[LandmarkEstimate], poles: list) -> bool:
-        """Whether a mapped wall or a cylinder (``poles``: (landmark, centre (2,))) stands
-        between s (2,) and p (2,)."""
-        d = p - s
-        for w in walls:
-            a, b = _wall_ends(w)
-            if _crosses(s, p, a, b):
-                return True
-        for other, c in poles:
-            t = float(np.clip((c - s) @ d / (d @ d), 0.0, 1.0))
-            if t < 1.0 and np.hypot(*(s + t * d - c)) < other.radius_m:
-                return True
-        return False
 
     def _drop(self, lm: _Landmark) -> None:
         """Remove a landmark from the map and the filters (from the joint state, its block
@@ -508,16 +529,20 @@ class Mapper:
 
     def _lost(self, obs: list[Observation], ids: list[int | None], robot: int) -> bool:
         """Localisation: keep the scan. After ``lost_after`` scans in a row whose two or more
-        detections matched nothing the robot is lost, and while lost the map is searched for
-        its pose from the last scans (:meth:`_relocalise`). Returns whether it was
-        relocalised. (Searching at every scan, to catch a kidnapped robot whose filter goes on
-        fitting a wrong pose to the few features it sees, made false jumps in the room:
+        detections matched nothing the robot is lost; while lost, the map is searched for its
+        pose (:meth:`_relocalise`) from the scans since the first of that run (those before
+        it may be from before a kidnap), at most ``lost_window`` of them. Returns whether it
+        was relocalised. (Searching while tracking, to catch a kidnapped robot whose filter
+        goes on fitting a wrong pose to the one wall it sees, made false jumps in the room:
         walls alone fit many poses.)"""
-        self._recent = (self._recent + [(self._odometry[robot].copy(), obs)])[-self.relocalise_scans:]
+        kept = self._kept.setdefault(robot, [])
+        kept.append(_Kept(obs))
         matched = sum(i is not None for i in ids)
         self._misses = self._misses + 1 if len(obs) >= 2 and matched == 0 else 0
-        if self._misses >= self.lost_after:
+        if self.status != "lost" and self._misses >= self.lost_after:
             self.status = "lost"
+            del kept[:-self._misses]
+        del kept[:-(self.lost_window if self.status == "lost" else self.lost_after)]
         if self.status != "lost":
             return False
         self.lost_scans += 1
@@ -525,28 +550,21 @@ class Mapper:
 
     def _relocalise(self, robot: int) -> bool:
         """Search the map for the pose that explains the kept scans. Taken when it explains
-        at least ``relocalise_min_inliers`` of their detections, two more than any other pose
-        and (unless lost) two more than the pose tracked, from which it is at least 20 cm or
-        10 deg away: a kidnapped robot's filter may go on fitting a wrong pose to the few
-        features it sees, so being lost is not waited for."""
-        from .localization import global_pose, pose_inliers
+        at least ``relocalise_min_inliers`` of their detections, two more than any other
+        pose, and two distinct point features."""
+        from .localization import global_pose
 
-        now = self._odometry[robot]
-        scans = [(between(now, odo), o) for odo, o in self._recent]
+        scans = [(*k.in_present_frame(), k.observations) for k in self._kept[robot]]
         saved = [e for e in self.landmark_estimates() if e.confirmed]
-        cand = global_pose(scans, saved, self.offset_m, self.radius_m)
+        cand = global_pose(scans, saved, self.offset_m, self.radius_m, reach_m=self.reach_m or None)
         if cand is None or cand.inliers < self.relocalise_min_inliers or cand.inliers < cand.runner_up + 2 \
                 or cand.point_inliers < 2:
             return False
-        here = self.pose_of(robot)
-        if self.status != "lost":
-            moved = math.hypot(*(cand.pose[:2] - here[:2])) > 0.2 or abs(wrap(cand.pose[2] - here[2])) > math.radians(10.0)
-            if not moved or cand.inliers < pose_inliers(here, scans, saved, self.offset_m, self.radius_m) + 2:
-                return False
         self._joint.set_pose(self._robot(robot).row, cand.pose,
                              np.diag([0.03 ** 2, 0.03 ** 2, math.radians(2.0) ** 2]))
         self.relocalisations.append((self._scan, cand.pose.copy(), cand.inliers))
         self.status, self._misses = "tracking", 0
+        del self._kept[robot][:-self.lost_after]
         return True
 
     def _predictor(self, lm: _Landmark):
@@ -727,9 +745,7 @@ class Mapper:
         pose = self.pose_of(robot)
         s = compose(pose, (*self.offset_m, 0.0))[:2]
         a = pose[2] + z[1]
-        foot = s + z[0] * np.array([math.cos(a), math.sin(a)])
-        phi = self._block(lm)[0][1]
-        lm.extent.append(float(-foot[0] * math.sin(phi) + foot[1] * math.cos(phi)))
+        lm.extent.append(s + z[0] * np.array([math.cos(a), math.sin(a)]))
 
     def _prune(self) -> None:
         """Tentative landmarks: one seen once lets its sighting's pose clone go after
@@ -759,7 +775,7 @@ class Mapper:
         out = []
         for lm in self.landmarks:
             mean, cov = self._block(lm)
-            feet = lm.extent.values.copy() if lm.model.angle is not None else None
+            feet = lm.extent.along(float(mean[1])) if lm.model.angle is not None else None
             extent = (float(feet.min()), float(feet.max())) if feet is not None and feet.size else None
             post = None
             if lm.log_posterior is not None:
@@ -774,18 +790,3 @@ class Mapper:
         confirmed landmarks unless ``confirmed_only`` is False."""
         out = clean(self.landmark_estimates(), self.new_gate, self.cleaning)
         return [lm for lm in out if lm.confirmed] if confirmed_only else out
-
-
-def _wall_ends(w: LandmarkEstimate) -> tuple[np.ndarray, np.ndarray]:
-    """A wall's ends (2,), (2,) over its observed extent."""
-    rho, phi = w.mean
-    foot, along = rho * np.array([math.cos(phi), math.sin(phi)]), np.array([-math.sin(phi), math.cos(phi)])
-    return foot + w.extent_m[0] * along, foot + w.extent_m[1] * along
-
-
-def _crosses(p, q, a, b) -> bool:
-    """Whether segments pq and ab cross (touching ends aside)."""
-    def side(u, v, w):
-        return (v[0] - u[0]) * (w[1] - u[1]) - (v[1] - u[1]) * (w[0] - u[0])
-
-    return side(p, q, a) * side(p, q, b) < 0 and side(a, b, p) * side(a, b, q) < 0

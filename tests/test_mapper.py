@@ -540,6 +540,27 @@ def test_localisation_in_a_saved_map_tracks_and_finds_a_robot_started_far_off():
                for e in m.landmark_estimates())
 
 
+def test_a_saved_wall_written_the_other_way_round_keeps_its_ends():
+    """A wall through the origin saved as rho < 0 is written rho >= 0 (phi + pi) by the
+    mapper; the positions of its ends along the line flip with it, so its end points and the
+    global search's extent check stay where the map had them."""
+    from irmap.export import wall_endpoints
+    from irmap.localization import pose_inliers
+
+    saved = LandmarkEstimate(0, "plane", np.array([-0.002, -math.pi]), np.diag([1e-6, 1e-6]), 9, True, (-2.6, -0.4))
+    m = Mapper("localize", pose=(0.4, 0.4, 0.0), landmarks=[saved])
+    (got,) = m.landmark_estimates()
+    assert got.mean[0] > 0 and abs(wrap(got.mean[1])) < 0.01             # flipped
+    ends = wall_endpoints(got.mean, got.extent_m)
+    want = wall_endpoints(saved.mean, saved.extent_m)
+    assert np.allclose(ends[np.argsort(ends[:, 1])], want[np.argsort(want[:, 1])], atol=1e-12)
+    # the wall at x = 0, seen from (0.4, 0.4) along -x: its foot (0, 0.4) is on the saved span
+    z = mm.wall_h((0.4, 0.4, 0.0), (0.0, math.pi), (0.0, 0.0))
+    scan = [(np.zeros(3), [Observation("plane", *z, R)])]
+    assert pose_inliers((0.4, 0.4, 0.0), scan, [got]) == 1
+    assert pose_inliers((0.4, 3.4, 0.0), scan, [got]) == 0              # 3 m along: off its span
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_kidnapped_robot_is_relocalised_within_five_stops(seed):
     m, err = _localise((0.0, 0.0, 0.0), kidnap_at=25, seed=seed)
