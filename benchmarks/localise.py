@@ -128,13 +128,13 @@ def main(argv=None):
             row["lost"] = row["lost"] or bool(kid_lost)
         rows.append(row)
 
-        def show(v, f):
-            return f"{v:{f}}" if v is not None else "never"
+        def show(v, width, spec="d"):          # "never" as wide as the column
+            return f"{v:>{width}{spec}}" if v is not None else f"{'never':>{width}}"
 
-        print(f"{seed:>5}{row['tracking_mean_cm']:>13.2f}{show(row['far_found_at'], '>15d')}"
-              f"{show(row['far_mean_after_cm'], '>10.2f')}{show(row['kidnap_stops'], '>15d')}"
-              f"{show(row['kidnap_seeing_stops'], '>8d')}{row['kidnap_final_cm']:>11.2f}{row['drawn_at']:>10d}"
-              f"{show(row['drawn_stops'], '>7d')}{show(row['drawn_seeing_stops'], '>8d')}"
+        print(f"{seed:>5}{row['tracking_mean_cm']:>13.2f}{show(row['far_found_at'], 15)}"
+              f"{show(row['far_mean_after_cm'], 10, '.2f')}{show(row['kidnap_stops'], 15)}"
+              f"{show(row['kidnap_seeing_stops'], 8)}{row['kidnap_final_cm']:>11.2f}{row['drawn_at']:>10d}"
+              f"{show(row['drawn_stops'], 7)}{show(row['drawn_seeing_stops'], 8)}"
               f"{row['drawn_final_cm']:>11.2f}", flush=True)
     tr = np.mean([r["tracking_mean_cm"] for r in rows])
 

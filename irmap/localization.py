@@ -36,6 +36,7 @@ from irmap_robot.geometry import compose, wrap
 
 from .association import gate_value
 from .landmarks import LANDMARK_TYPES, LandmarkEstimate, Observation, compatible, is_wall, model
+from .visibility import expected
 
 __all__ = ["PoseCandidate", "global_pose", "local_map", "pose_inliers"]
 
@@ -103,7 +104,8 @@ def global_pose(scans, saved: list[LandmarkEstimate], offset_m=(0.0, 0.0), radiu
     seen from there (:func:`irmap.visibility.expected`) and did not: in a room with a
     symmetry, two poses explain the same few detections, and what else each should have
     seen tells them apart. ``inliers`` and ``runner_up`` are then those net scores."""
-    local = local_map(scans, offset_m, radius_m)
+    per_scan = [local_map([scan], offset_m, radius_m) for scan in scans]
+    local = [item for items in per_scan for item in items]
     if len(local) < 2 or not saved:
         return None
     gate = gate_value(gate_probability)
@@ -169,7 +171,7 @@ def global_pose(scans, saved: list[LandmarkEstimate], offset_m=(0.0, 0.0), radiu
     tops = [_refine(t, local, saved, gate) for t in tops]
     tops = np.array(tops)
     net = _inliers(tops, local, saved, gate, pose_sigma_m, slack_rad) \
-        - np.array([_missed(t, scans, saved, offset_m, radius_m, reach_m, gate, pose_sigma_m, slack_rad) for t in tops])
+        - np.array([_missed(t, scans, per_scan, saved, offset_m, reach_m, gate, pose_sigma_m, slack_rad) for t in tops])
     k = int(np.argmax(net))
     return PoseCandidate(tops[k], int(net[k]), _runner_up(tops, net, tops[k]), len(local), on_points(tops[k]))
 
@@ -186,21 +188,17 @@ def _runner_up(poses: np.ndarray, score: np.ndarray, best) -> int:
     return int(score[far].max()) if far.any() else 0
 
 
-def _missed(pose, scans, saved, offset_m, radius_m, reach_m, gate, slack_m, slack_rad) -> int:
+def _missed(pose, scans, per_scan, saved, offset_m, reach_m, gate, slack_m, slack_rad) -> int:
     """How many landmarks the scans, laid at ``pose`` (see :func:`local_map`), should have seen
-    (:func:`irmap.visibility.expected`) and have no detection of."""
-    from .visibility import expected
-
+    (:func:`irmap.visibility.expected`) and have no detection of; ``per_scan``: each scan's
+    local map."""
     out = 0
-    for scan in scans:
+    for scan, items in zip(scans, per_scan):
         rel, rel_cov = (scan[0], scan[1]) if len(scan) == 3 else (scan[0], None)
         at = compose(pose, rel)
         s = compose(at, (*offset_m, 0.0))[:2]
         sd = slack_m if rel_cov is None else math.hypot(slack_m, math.sqrt(max(np.trace(rel_cov[:2, :2]), 0.0) / 2))
         want = expected(s, saved, reach_m, sd)
-        if not want:
-            continue
-        items = local_map([scan], offset_m, radius_m)
         for j in want:
             if not items or _inliers(pose[None, :], items, [saved[j]], gate, slack_m, slack_rad)[0] == 0:
                 out += 1

@@ -54,14 +54,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from irmap_robot.geometry import compose, compose_jacobians, inverse, velocity_increment, wrap
+from irmap_robot.geometry import compose, compose_jacobians, inverse, inverse_jacobian, velocity_increment, wrap
 
 from .association import assign, gate_value
 from .cleaning import Cleaning, clean
 from .filters import JointFilter, LandmarkFilters
 from .landmarks import ALL_ROUND, LANDMARK_TYPES, LandmarkEstimate, LandmarkModel, Observation, compatible, model
 from .motion import MotionNoise
-from .visibility import hidden
+from .visibility import hidden, wall_ends
 
 __all__ = ["Observation", "LandmarkEstimate", "Mapper", "LANDMARK_TYPES", "compose", "compose_jacobians"]
 
@@ -133,9 +133,7 @@ class _Kept:
 
     def in_present_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """The scan's pose (3,) in the present robot frame and its covariance (3, 3)."""
-        x, y, th = self.now
-        c, s = math.cos(th), math.sin(th)
-        j = np.array([[-c, -s, s * x - c * y], [s, -c, c * x + s * y], [0.0, 0.0, -1.0]])   # d inverse / d now
+        j = inverse_jacobian(self.now)
         return inverse(self.now), j @ self.covariance @ j.T
 
 
@@ -434,9 +432,8 @@ class Mapper:
         if saved.type_posterior is not None:
             lm.log_posterior = np.log(np.clip(np.asarray(saved.type_posterior, float), 1e-12, 1.0))
         if m.angle is not None and saved.extent_m is not None:       # its ends, on the line as saved
-            rho, phi = (float(v) for v in saved.mean)
-            for along in saved.extent_m:
-                lm.extent.append((rho * math.cos(phi) - along * math.sin(phi), rho * math.sin(phi) + along * math.cos(phi)))
+            for end in wall_ends(saved):
+                lm.extent.append(end)
         lm.saved = True
         if self.mode == "localize":
             lm.fixed = True

@@ -13,7 +13,7 @@ from irmap.association import assign, gate_value
 from irmap.filters import LandmarkFilters
 from irmap.landmarks import LandmarkEstimate, compatible, model
 from irmap.mapper import Mapper, Observation, compose, compose_jacobians
-from irmap_robot.geometry import between
+from irmap_robot.geometry import between, inverse, inverse_jacobian
 from irmap.motion import MotionNoise
 
 OFFSET = (0.05, 0.0)
@@ -128,7 +128,8 @@ def test_motion_jacobians_against_finite_differences():
         pose = rng.uniform([-2, -2, -math.pi], [2, 2, math.pi])
         u = rng.uniform([-0.2, -0.1, -0.5], [0.2, 0.1, 0.5])
         fx, fu = compose_jacobians(pose, u)
-        for jac, f, x0 in ((fx, lambda q: compose(q, u), pose), (fu, lambda q: compose(pose, q), u)):
+        for jac, f, x0 in ((fx, lambda q: compose(q, u), pose), (fu, lambda q: compose(pose, q), u),
+                           (inverse_jacobian(pose), inverse, pose)):
             num = np.zeros((3, 3))
             for i in range(3):
                 d = np.zeros(3)

@@ -60,6 +60,13 @@ def inverse(pose) -> np.ndarray:
     return np.array([-x * c - y * s, x * s - y * c, wrap(-th)])
 
 
+def inverse_jacobian(pose) -> np.ndarray:
+    """d inverse / d pose (3, 3)."""
+    x, y, th = (float(v) for v in pose)
+    c, s = math.cos(th), math.sin(th)
+    return np.array([[-c, -s, s * x - c * y], [s, -c, c * x + s * y], [0.0, 0.0, -1.0]])
+
+
 def between(a, b) -> np.ndarray:
     """``(-) a (+) b`` (3,): pose b in the frame of pose a, the move u with compose(a, u) = b."""
     c, s = math.cos(a[2]), math.sin(a[2])
