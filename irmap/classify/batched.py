@@ -82,7 +82,8 @@ class _TypeTables:
         self.full = _Tables(scans, mid)
         pd = p // decimation
         blocks = scans[:, :, :pd * decimation].reshape(k, s, pd, decimation).mean(axis=-1)
-        self.coarse = _Tables(blocks, None if mid is None else int(round(mid / decimation)))
+        # the coarse stage only places the fine one: its correlations in single precision
+        self.coarse = _Tables(blocks, None if mid is None else int(round(mid / decimation)), np.float32)
         # (k,) the reading at each sensor's centre of gravity, mean over sensors (the dip of
         # a corner, the top of a single hump): falls with range; the candidates' bracket
         self.level_v = _cog_level(scans) if cog_v is None else np.asarray(cog_v, float)
@@ -94,20 +95,20 @@ class _Tables:
     ``mid`` (a position), also the references zeroed from ``mid`` on (their left part),
     for a fit with a gain per side."""
 
-    def __init__(self, scans: np.ndarray, mid: int | None = None):
+    def __init__(self, scans: np.ndarray, mid: int | None = None, dtype=np.float64):
         k, s, p = scans.shape
         self.p, self.s, self.mid = p, s, mid
-        self.flat = np.ascontiguousarray(scans.reshape(k, s * p))
+        self.flat = np.ascontiguousarray(scans.reshape(k, s * p), dtype=dtype)
         if mid is not None:
             left = scans.copy()
             left[:, :, mid:] = 0.0
             # [R, R_left] side by side: one product gives both correlations
-            self.both = np.ascontiguousarray(np.concatenate([self.flat, left.reshape(k, s * p)], axis=0))
+            self.both = np.ascontiguousarray(np.concatenate([self.flat, left.reshape(k, s * p)], axis=0), dtype=dtype)
         zero = np.zeros((max(k - 1, 0), 1))
         a, b = scans[:-1], scans[1:]
         # running sums over position (summed over sensors) of R_j^2, R_j R_j+1, R_j+1^2
         self.cum = np.stack([np.concatenate([zero, np.cumsum((x * y).sum(axis=1), axis=1)], axis=1)
-                             for x, y in ((a, a), (a, b), (b, b))], axis=1)      # (k - 1, 3, p + 1)
+                             for x, y in ((a, a), (a, b), (b, b))], axis=-1)     # (k - 1, p + 1, 3)
 
 
 def _tables(lib: ReferenceLibrary, decimation: int, split_types: tuple) -> dict:
@@ -227,9 +228,8 @@ def _costs(x, tab: _Tables, pairs, u, oo_cum, gain_sigma, saturated, k_total, xl
     p = tab.p
     lo, hi, olo, ohi = _overlap(u, p)
     j = pairs[:, None, :m]                                           # (n, 1, m)
-    c = tab.cum                                                      # (k - 1, 3, p + 1)
-    y = c[j[..., None], np.arange(3)[None, None, None, :], hi[:, :, None, None]] - \
-        c[j[..., None], np.arange(3)[None, None, None, :], lo[:, :, None, None]]    # (n, g, m, 3)
+    c = tab.cum                                                      # (k - 1, p + 1, 3)
+    y = c[j, hi[:, :, None]] - c[j, lo[:, :, None]]                  # (n, g, m, 3)
     rows = np.arange(n)[:, None]
     oo = (oo_cum[rows, ohi] - oo_cum[rows, olo])[:, :, None]         # (n, g, 1)
     count = ((hi - lo) * tab.s).astype(float)                        # (n, g)
@@ -246,8 +246,7 @@ def _costs(x, tab: _Tables, pairs, u, oo_cum, gain_sigma, saturated, k_total, xl
     sse, t, gain = _solve(x0, x1, y[..., 0], y[..., 1], y[..., 2], oo, lam, last)
     if xl is not None:
         mid = tab.mid
-        yl = c[j[..., None], np.arange(3)[None, None, None, :], np.minimum(hi, mid)[:, :, None, None]] - \
-            c[j[..., None], np.arange(3)[None, None, None, :], np.minimum(lo, mid)[:, :, None, None]]
+        yl = c[j, np.minimum(hi, mid)[:, :, None]] - c[j, np.minimum(lo, mid)[:, :, None]]
         sse, t = _solve_sides(xl[..., :m], xl[..., 1:], yl, x0 - xl[..., :m], x1 - xl[..., 1:], y - yl, oo, lam, t,
                               last)
     scale = np.where(count >= _MIN_OVERLAP * tab.s * p, tab.s * p / np.maximum(count, 1.0), np.inf)
@@ -334,6 +333,35 @@ def fit_many(lib: ReferenceLibrary, angles: np.ndarray, scans: np.ndarray, st: B
     return out[0], out[1], out[2], sat
 
 
+def _coarse_pass(k, t: _TypeTables, todo, centre, nc, sw, reach, pairs, bsq, saturated, st: BatchSettings, m,
+                 dec, coarse_cost, best_u, best_pair):
+    """One coarse search of type ``k`` for the scans ``todo``, every shift within ``nc``
+    blocks of each one's ``centre``: writes their coarse cost, best shift (in positions) and
+    best pair; returns the scans whose optimum lies on the search's edge, and that shift."""
+    kk = TARGET_TYPES.index(k)
+    if k not in best_u:
+        best_u[k] = np.zeros(coarse_cost.shape[0])
+        best_pair[k] = np.zeros(coarse_cost.shape[0], dtype=int)
+    uc = centre[todo, None] + np.arange(-nc, nc + 1)                       # (c, g)
+    wc = _windows(sw, reach + uc, todo[:, None])                           # (c, g, s pd)
+    xc, xl = _correlate(wc, t.coarse, pairs[todo])                         # (c, g, m + 1) each
+    cost, _, _ = _costs(xc, t.coarse, pairs[todo], uc, bsq[todo], st.gain_sigma, saturated[todo], t.k, xl)
+    flat = cost.reshape(todo.size, -1)
+    i = np.argmin(flat, axis=1)
+    gi, ji = np.divmod(i, m)
+    c = np.arange(todo.size)
+    coarse_cost[todo, kk] = flat[c, i] * dec
+    # the coarse optimum between block steps, from the best pair's costs
+    cm = cost[c, np.maximum(gi - 1, 0), ji]
+    cp = cost[c, np.minimum(gi + 1, cost.shape[1] - 1), ji]
+    inner = (gi > 0) & (gi < cost.shape[1] - 1)
+    off = np.where(inner, _parabola(cm, flat[c, i], cp), 0.0)
+    best_u[k][todo] = (uc[c, gi] + off) * dec
+    best_pair[k][todo] = pairs[todo, ji]
+    edge = ~inner & np.isfinite(flat[c, i])
+    return todo[edge], uc[c[edge], gi[edge]]
+
+
 def _fit_chunk(lib, angles, scans, st: BatchSettings):
     n, s, p = scans.shape
     step = float(np.median(np.diff(angles)))
@@ -361,42 +389,32 @@ def _fit_chunk(lib, angles, scans, st: BatchSettings):
     corr = np.concatenate([corr[..., -(pd - 1):], corr[..., :pd]], axis=-1)
     centres = np.argmax(corr, axis=-1) - (pd - 1)                             # (n, types), in blocks
     reach = int(np.abs(centres).max()) + nc * (_RECENTRES + 1) + 1
-    padded = np.zeros((n, s, pd + 2 * reach))
+    padded = np.zeros((n, s, pd + 2 * reach), dtype=np.float32)
     padded[:, :, reach:reach + pd] = blocks
     sw = np.lib.stride_tricks.sliding_window_view(padded, pd, axis=-1)       # (n, s, L, pd)
     bsq = np.concatenate([np.zeros((n, 1)), np.cumsum((blocks * blocks).sum(axis=1), axis=1)], axis=1)
     coarse_cost = np.full((n, 4), np.inf)
     best_pair, best_u = {}, {}
-    for ki, k in enumerate(kinds):
-        t = tables[k]
-        kk = TARGET_TYPES.index(k)
-        centre = centres[:, ki].copy()
-        todo = np.arange(n)
-        best_u[k] = np.zeros(n)
-        best_pair[k] = np.zeros(n, dtype=int)
-        for attempt in range(_RECENTRES + 1):
-            # follow an optimum that sits on the search's edge (a centre the correlation misplaced)
-            uc = centre[todo, None] + np.arange(-nc, nc + 1)                   # (c, g)
-            wc = _windows(sw, reach + uc, todo[:, None])                       # (c, g, s pd)
-            xc, xl = _correlate(wc, t.coarse, pairs[k][todo])                # (c, g, m + 1) each
-            cost, _, _ = _costs(xc, t.coarse, pairs[k][todo], uc, bsq[todo], st.gain_sigma, saturated[todo], t.k, xl)
-            flat = cost.reshape(todo.size, -1)
-            i = np.argmin(flat, axis=1)
-            gi, ji = np.divmod(i, ms[k])
-            c = np.arange(todo.size)
-            coarse_cost[todo, kk] = flat[c, i] * dec
-            # the coarse optimum between block steps, from the best pair's costs
-            cm = cost[c, np.maximum(gi - 1, 0), ji]
-            cp = cost[c, np.minimum(gi + 1, cost.shape[1] - 1), ji]
-            inner = (gi > 0) & (gi < cost.shape[1] - 1)
-            off = np.where(inner, _parabola(cm, flat[c, i], cp), 0.0)
-            best_u[k][todo] = (uc[c, gi] + off) * dec
-            best_pair[k][todo] = pairs[k][todo, ji]
-            edge = ~inner & np.isfinite(flat[c, i])
-            if not edge.any():
-                break
-            centre[todo[edge]] = uc[c[edge], gi[edge]]
-            todo = todo[edge]
+    centre = {k: centres[:, ki].copy() for ki, k in enumerate(kinds)}
+    todo = {k: np.arange(n) for k in kinds}
+    for attempt in range(_RECENTRES + 1):
+        edges = {}
+        for k in kinds:
+            if todo[k].size == 0:
+                continue
+            edges[k] = _coarse_pass(k, tables[k], todo[k], centre[k], nc, sw, reach, pairs[k], bsq, saturated, st,
+                                    ms[k], dec, coarse_cost, best_u, best_pair)
+        # follow an optimum that sits on the search's edge (a centre the correlation
+        # misplaced), for the types still in the running: a type whose edge optimum costs
+        # more than refine_ratio times the best type's is not refined, and a further search
+        # could only make it cheaper where the correlation misplaced its centre twice
+        floor = coarse_cost.min(axis=1)
+        for k, (rows, at) in edges.items():
+            keep = coarse_cost[rows, TARGET_TYPES.index(k)] <= st.refine_ratio * floor[rows]
+            centre[k][rows[keep]] = at[keep]
+            todo[k] = rows[keep]
+        if not any(todo[k].size for k in kinds):
+            break
 
     # two humps in every sensor: a corner (paper B's first rule; a plane, an edge or a
     # cylinder never shows two). The template fit alone can prefer a plane fitted to the
