@@ -11,9 +11,11 @@ of :mod:`irmap.classify.best`. The best type over all variants wins; the softmax
 costs, with the temperature learned on the references, is the posterior over types.
 
 A wall's references hold where the beam lies all on it, so a wall is fitted again away from
-its ends; a face narrower than the beam, or seen with its normal near an end, fits no
-reference, and its detection's covariance says so (or, with ``narrow_faces: fitted``, it is
-fitted through its window between its two cliffs: :mod:`irmap.face`). A thin pole in front of a wall (a pipe)
+its ends; a face seen with its normal near an end fits them less well, and its detection's
+covariance says so. A face narrower than the references' hump (a pillar's) fits no
+reference at all: it is fitted through its window, with the wall behind it where that is in
+reach (:mod:`irmap.face`), and its ends are edges (``narrow_faces: cut-short`` leaves it
+undecided). A thin pole in front of a wall (a pipe)
 is a narrow hump on the wall's broad one: where nothing else fits, it is fitted on its top
 with the wall's light as a constant background.
 
@@ -44,7 +46,7 @@ from .classify.base import summarize
 from .classify.best import FitDetail, Prepared, TemplateFit
 from .classify.calibration import Calibration, calibrate, _log_softmax
 from .detection import UNDECIDED, Detection
-from .face import beam_width_bound_rad, fit_face, point_widths, wider_than_a_point
+from .face import FaceFit, beam_width_bound_rad, fit_face, point_widths, wider_than_a_point
 from .references import ReferenceLibrary
 from .segmentation import Return, returns
 
@@ -162,7 +164,7 @@ class DetectorSettings:
     #                                         whose bearing is within this of their valley
     narrow_top_fraction: float = 0.5        # a pole's hump on a background is fitted where it reads this much of its peak
     narrow_rms_factor: float = 2.5          # ... to this many times the ordinary residual allowance
-    narrow_faces: str = "cut-short"         # a face that fits no plane reference: undecided, or "fitted"
+    narrow_faces: str = "fitted"            # a face that fits no plane reference: fitted through its window, or "cut-short": undecided
     #                                         through its window (irmap.face; see docs/mapping.md)
 
     CHOICES = {"narrow_faces": ("cut-short", "fitted")}
@@ -267,10 +269,11 @@ class Detector:
 
     def _face_levels(self, libraries) -> None:
         """What :meth:`_face` reads off the references."""
-        # the widest beam each variant's point references allow (a face's cliffs are fitted with it)
-        self._beam_bound_rad = {v: beam_width_bound_rad(self.window_rad, np.concatenate(
-            [lib[t].scans for t in ("edge", "cylinder") if t in v.types])) for v, lib in libraries.items()
-            if "plane" in v.types and not v.edge_orientation_rad}
+        # the widest beam the point references allow (a face's ends are fitted with it): the
+        # beam is the sensor's, whatever the surface
+        self._beam_bound_rad = beam_width_bound_rad(self.window_rad, [
+            (lib[t].scans, lib.saturation_v - lib.saturation_tol_v) for v, lib in libraries.items()
+            if not v.edge_orientation_rad for t in ("edge", "cylinder") if t in v.types])
         # how wide a point's hump can be at each brightness, over every variant's point references
         self._point_widths = point_widths(self.window_rad, np.concatenate(
             [lib[t].scans.reshape(-1, lib[t].scans.shape[-1]) for v, lib in libraries.items()
@@ -289,10 +292,16 @@ class Detector:
             raise ValueError("the scan holds NaN or infinite readings")
         step = float(angles_rad[1] - angles_rad[0])
         rets = returns(scan_v, step, self.floor_v, self.prominence_v, self.max_parallax_rad, circular)
-        singles = [self._fit(angles_rad, scan_v, r, circular) for r in rets]
-        ends = []
+        singles, ends, faces = [], [], set()
+        for k, r in enumerate(rets):
+            d = self._fit(angles_rad, scan_v, r, circular)
+            if isinstance(d, tuple):                    # a face fitted through its window, with its edges
+                d, edges = d
+                ends += edges
+                faces.add(k)
+            singles.append(d)
         for k, (r, d) in enumerate(zip(rets, singles)):
-            if d is not None and d.type == "plane":
+            if d is not None and d.type == "plane" and k not in faces:
                 found = self._cliff_edges(angles_rad, scan_v, r, d, circular)
                 ends += [edge for _, _, edge in found if edge is not None]
                 if found:
@@ -381,7 +390,9 @@ class Detector:
         mask = ret.mask[:, idx] & inside[None, :]
         return np.where(mask, scan_v[:, idx], 0.0), mask, float(angles_rad[ret.centre])
 
-    def _fit(self, angles_rad, scan_v, ret: Return, circular) -> RoomDetection | None:
+    def _fit(self, angles_rad, scan_v, ret: Return, circular):
+        """One return's detection (None: nothing fits it), or for a face fitted through its
+        window (:meth:`_face`) the face and its edges."""
         sub, mask, centre = self._window(angles_rad, scan_v, ret, circular)
         peak = float(sub.max())
         if peak < self.min_peak_v:
@@ -420,7 +431,7 @@ class Detector:
             # a face narrower than the references' hump, between two cliffs into nothing
             face = self._face(sub, mask, centre, limit)
             if face is not None:
-                return face
+                return face                             # (the face, its edges)
         if (found is None or found.rms_v > limit) and sub.shape[0] > 1:
             # a thin pole standing in front of a wall: its narrow hump on the wall's broad one
             # (only with a pair: one sensor has no parallax to tell the pole's range, and the
@@ -461,12 +472,14 @@ class Detector:
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
                              variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
 
-    def _face(self, sub, mask, centre_rad, limit_v) -> RoomDetection | None:
-        """A wall seen only between two ends (a pillar's face), or None: each unturned variant's
+    def _face(self, sub, mask, centre_rad, limit_v) -> tuple[RoomDetection, list[RoomDetection]] | None:
+        """A wall seen only between two ends (a pillar's face) and the edges at its ends
+        (:meth:`_face_edges`), or None: each unturned variant's
         plane references through the face's window (:func:`irmap.face.fit_face`). The best
         fit must be inside the residual limit and see the face's normal (its bearing between
-        the ends, as the sensors' mean has them: a face seen from past its end gives its slope
-        alone, and bearings 4-8 deg off), be wider than a point's hump as bright
+        the ends, as the sensors' mean has them, by more than the beam's width: a face seen
+        from past its end, or with its normal at an end, gives its slope alone, and bearings
+        4-8 deg off; an edge seen along its bisector fits such a face 15-20 cm long), be wider than a point's hump as bright
         (:func:`irmap.face.wider_than_a_point`: a far edge's hump fits a window as well), and
         no other variant may fit inside the limit at a
         range more than three standard deviations away (range and reflectivity trade off
@@ -480,7 +493,7 @@ class Detector:
                 continue
             refs = lib["plane"]
             fit = fit_face(self.window_rad, sub, mask, refs.scans, refs.range_m, lib.saturation_v,
-                           self._beam_bound_rad[variant])
+                           self._beam_bound_rad)
             if fit is not None and fit.rms_v < limit_v:
                 fits.append((fit, variant))
         if not fits:
@@ -488,9 +501,9 @@ class Detector:
         fits.sort(key=lambda f: f[0].rms_v)
         (fit, variant), others = fits[0], fits[1:]
         lo, hi = fit.ends_rad.mean(axis=0)
-        if not lo < fit.azimuth_rad < hi:
-            return None
-        if fit.beam_rad >= 0.99 * self._beam_bound_rad[variant]:
+        if not lo + fit.beam_rad < fit.azimuth_rad < hi - fit.beam_rad:
+            return None                     # the normal within a beam of an end: the face's slope alone
+        if fit.beam_rad >= 0.99 * self._beam_bound_rad:
             return None                     # cliffs softer than any beam the references allow
         if not wider_than_a_point(fit.ends_rad, np.where(mask, sub, -np.inf).max(axis=1), self._point_widths):
             return None
@@ -504,8 +517,60 @@ class Detector:
             if abs(other.range_m - fit.range_m) > 3.0 * math.sqrt(cov[0, 0] + other.covariance[0, 0]
                                                                   + self.narrow_face_range_var_m2):
                 return None
-        return RoomDetection("plane", fit.range_m, wrap(centre_rad + fit.azimuth_rad), np.array([0.9, 0.0, 0.05, 0.05]),
+        face = RoomDetection("plane", fit.range_m, wrap(centre_rad + fit.azimuth_rad), np.array([0.9, 0.0, 0.05, 0.05]),
                              cov, variant.name, 0.0, fit.rms_v, float(sub.max()))
+        return face, self._face_edges(fit, variant, centre_rad, mask)
+
+    def _face_edges(self, fit: FaceFit, variant: Variant, centre_rad: float, mask: np.ndarray) -> list[RoomDetection]:
+        """The convex edges at a fitted face's two ends: each at the pair's mean of the angles
+        at which the sensors' beams cross it (their parallax cancels, as at a cliff), on the
+        face's line. Its bearing's variance is the fit's, with the floor of a cliff's
+        (``cliff_bearing_sd_deg``). An end is an edge only where past it the light is a
+        wall's behind (the fit's, nearer than the references' farthest range) or nothing
+        (every sensor's return, ``mask (s, w)``, ends within three beam widths of it): where
+        the readings go on, dimmer, along the same line, the face is a surface meeting
+        another of another material (paint meeting a steel panel), not an edge. Nor is an
+        end where the face's own light is under the cliff floor (``cliff_min_v``: a face
+        fading out of reach at a slant), nor one seen at more than 72 deg off its normal."""
+        s = fit.ends_rad.shape[0]
+        lib = self.libraries[variant]["plane"]
+        step_m = float(np.min(np.diff(lib.range_m)))
+        behind = fit.background_m is not None and fit.background_m < float(lib.range_m[-1]) - 0.5 * step_m
+        out = []
+        for side in (0, 1):
+            if not behind:
+                reach = 3.0 * fit.beam_rad
+                for k in range(s):
+                    on = np.nonzero(mask[k])[0]
+                    last = self.window_rad[on[0]] if side == 0 else self.window_rad[on[-1]]
+                    if abs(last - fit.ends_rad[k, side]) > reach:
+                        break
+                else:
+                    reach = None
+                if reach is not None:
+                    continue
+            cols = [2 + 2 * k + side for k in range(s)]
+            bearing = float(fit.ends_rad[:, side].mean())
+            w = np.full(s, 1.0 / s)
+            var_b = float(w @ fit.parameter_covariance[np.ix_(cols, cols)] @ w) + self.cliff_bearing_var_rad2
+            off = difference(bearing, fit.azimuth_rad)
+            c = math.cos(off)
+            if c < 0.3:
+                continue
+            # the face's light at its end, sensor by sensor: the reference at the face's range
+            i = int(np.clip(np.searchsorted(lib.range_m, fit.range_m) - 1, 0, lib.range_m.size - 2))
+            f = (fit.range_m - lib.range_m[i]) / (lib.range_m[i + 1] - lib.range_m[i])
+            ref = lib.scans[i] * (1.0 - f) + lib.scans[i + 1] * f                     # (s, w)
+            light = max(float(np.interp(fit.ends_rad[k, side] - fit.azimuth_rad, self.window_rad, ref[k]))
+                        for k in range(s))
+            if light < self.cliff_min_v[variant]:
+                continue
+            r = fit.range_m / c
+            t = math.tan(off)
+            var_r = fit.covariance[0, 0] / c ** 2 + (r * t) ** 2 * var_b
+            out.append(RoomDetection("edge", r, wrap(centre_rad + bearing), np.array([0.05, 0.0, 0.9, 0.05]),
+                                     np.diag([var_r, var_b]), variant.name, 0.0))
+        return out
 
     def _narrow_on_background(self, sub, mask, centre_rad, limit_v) -> RoomDetection | None:
         """A cylinder's narrow hump standing on a broader one (a pipe in front of a wall), or None.

@@ -17,10 +17,18 @@ little across the beam (a beam of a few degrees: the references' hump is tens of
 wide); the beam's width is fitted, bounded by what the references allow
 (:func:`beam_width_bound_rad`).
 
-:func:`fit_face` fits (r, phi, a_k, b_k, sigma) to one return: a coarse search over the
-normal's bearing and the reference pairs with the ends where the readings halve, then
-least squares on all of them. Frames as the detector's: angles in the window, the return's
-centre at 0, counter-clockwise.
+A pillar stands in front of a wall. Where that wall is in the sensor's reach (a bright or
+wide beam), the light past the face's ends is the wall's, not nothing, and the return has
+no cliffs: the beam's share off the face falls on the wall behind. That wall is parallel to
+the face (a pillar's face to the wall it stands off), so its return is the references at a
+farther range ``r_b`` and the same normal::
+
+    v_k(theta) = W_k(theta) R(theta - phi; r)_k + (1 - W_k(theta)) R(theta - phi; r_b)_k
+
+:func:`fit_face` fits (r, phi, a_k, b_k, sigma) to one return, and (r, phi, a_k, b_k, sigma,
+r_b) as well, keeping the closer fit: a coarse search over the normal's bearing and the
+reference pairs with the ends where the readings halve, then least squares on all of them.
+Frames as the detector's: angles in the window, the return's centre at 0, counter-clockwise.
 """
 
 from __future__ import annotations
@@ -41,7 +49,9 @@ _CLIFF_SIGMAS = 2.0 * 0.8416                          # its 20 % to 80 % rise, i
 class FaceFit(NamedTuple):
     """A face's fit: the residual RMS (V) over the mask, the face's range (m) and normal's
     bearing (rad, in the window), their covariance (2, 2), the ends ``(s, 2)`` (rad, in the
-    window: where each sensor's beam crosses them) and the beam's width sigma (rad)."""
+    window: where each sensor's beam crosses them), the beam's width sigma (rad), the range
+    of the wall behind (m; None: nothing in reach behind) and the covariance of every
+    parameter ``(q, q)``, in the order (r, phi, a_0, b_0, ..., ln sigma[, r_b])."""
 
     rms_v: float
     range_m: float
@@ -49,6 +59,8 @@ class FaceFit(NamedTuple):
     covariance: np.ndarray
     ends_rad: np.ndarray
     beam_rad: float
+    background_m: float | None = None
+    parameter_covariance: np.ndarray | None = None
 
 
 def _half_height_widths(window_rad: np.ndarray, refs_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -61,15 +73,26 @@ def _half_height_widths(window_rad: np.ndarray, refs_v: np.ndarray) -> tuple[np.
     return peaks[keep], np.count_nonzero(rows[keep] >= 0.5 * peaks[keep, None], axis=1) * step
 
 
-def beam_width_bound_rad(window_rad: np.ndarray, refs_v: np.ndarray) -> float:
-    """The widest beam (sigma, rad) that the point references ``refs_v (n, s, w)`` on
-    ``window_rad (w,)`` allow: twice the narrowest of their humps, as a Gaussian's sigma from
-    its half width at half height. A point's return is the beam swept across it, widened by
-    the point's own extent; but a sensor whose output has an offset below zero (the built-in
-    one's, -0.85 V) cuts a faint hump's skirts off, so the reading is narrower than the beam
-    (a face's cliffs on the built-in rig fit a sigma 1.4 times the narrowest hump's)."""
-    _, widths = _half_height_widths(window_rad, refs_v)             # full widths: twice the half
-    return float(widths.min()) / _HALF_WIDTH_SIGMAS if widths.size else 0.0
+def beam_width_bound_rad(window_rad: np.ndarray, refs: list[tuple[np.ndarray, float]]) -> float:
+    """The widest beam (sigma, rad) that the point references allow: 1.5 times the
+    narrowest, over ``refs`` (each a type's references ``(n, s, w)`` on ``window_rad (w,)``
+    with its saturation level, V), of the brightest unsaturated hump's width, as a Gaussian's
+    sigma from its width at half height. A point's return is the beam swept across it,
+    widened by the point's own extent, so its hump is at least as wide as the beam; but a
+    sensor whose output has an offset below zero (the built-in one's, -0.85 V) cuts a faint
+    hump's skirts off, so only a bright one shows the beam's whole width. On the matrix's
+    rigs the brightest pole's sigma is 1.0-1.3 times the simulated beam's."""
+    best = math.inf
+    for scans, saturation_v in refs:
+        rows = scans.reshape(scans.shape[0], -1, scans.shape[-1])      # (n, s, w)
+        peaks = rows.max(axis=-1)                                       # (n, s)
+        live = np.nonzero((peaks.max(axis=1) < saturation_v) & (peaks.min(axis=1) > 0))[0]
+        if live.size == 0:
+            continue
+        j = int(live[np.argmax(peaks[live].max(axis=1))])               # the brightest unsaturated
+        _, widths = _half_height_widths(window_rad, rows[j])
+        best = min(best, float(widths.min()) / (2.0 * _HALF_WIDTH_SIGMAS))
+    return 1.5 * best if math.isfinite(best) else 0.0
 
 
 def point_widths(window_rad: np.ndarray, refs_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -166,29 +189,47 @@ def fit_face(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarray, refs_
 
     slopes = np.gradient(refs_v, step, axis=-1)                                # d R / d theta (n, s, w)
 
+    observed = np.concatenate(obs)
+    splits = np.cumsum([c.size for c in cols])[:-1]
+    x0 = np.r_[r0, phi0, ends0.ravel(), math.log(beam0)]
+    lo = np.r_[range_m[0], phi0 - search_rad, ends0.ravel() - search_rad, math.log(0.5 * step)]
+    hi = np.r_[range_m[-1], phi0 + search_rad, ends0.ravel() + search_rad, math.log(beam_bound_rad)]
+    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+    best = _least_squares(x0, lo, hi, False, observed, splits, window_rad, cols, refs_v, slopes, range_m, saturation_v)
+    if best is not None and r0 < range_m[-2]:
+        # the wall behind: farther than the face, from twice its range (a pillar stands off
+        # its wall by less than it stands from the table, or that wall is out of reach)
+        start = np.r_[best[1], min(2.0 * float(best[1][0]), 0.5 * float(range_m[-2] + range_m[-1]))]
+        low, high = np.r_[lo, range_m[0]], np.r_[hi, range_m[-1]]
+        behind = _least_squares(np.clip(start, low + 1e-9, high - 1e-9), low, high, True, observed, splits, window_rad,
+                                cols, refs_v, slopes, range_m, saturation_v)
+        if behind is not None and behind[1][-1] > behind[1][0] and behind[0] < best[0]:
+            best = behind
+    if best is None:
+        return None
+    ss, x, cov, background = best
+    ln_sigma = x[-2] if background else x[-1]
+    return FaceFit(math.sqrt(ss / observed.size), float(x[0]), float(x[1]), cov[:2, :2], x[2:2 + 2 * s].reshape(s, 2),
+                   math.exp(float(ln_sigma)), float(x[-1]) if background else None, cov)
+
+
+def _least_squares(x0, lo, hi, background: bool, observed, splits, window_rad, cols, refs_v, slopes, range_m,
+                   saturation_v):
+    """The face model's least-squares fit from ``x0`` within [lo, hi]: (sum of squares, the
+    parameters, their covariance, background), or None where the fit does not tell its
+    parameters apart."""
     last: dict = {}
 
     def at(p):
         """The model's readings and Jacobian at ``p``, once for least_squares' two calls there."""
         key = p.tobytes()
         if key not in last:
-            out = model(p, window_rad, cols, refs_v, slopes, range_m, saturation_v)
+            out = model(p, window_rad, cols, refs_v, slopes, range_m, saturation_v, background)
             last.clear()
             last[key] = np.concatenate([v for v, _ in out]), np.concatenate([j for _, j in out])
         return last[key]
 
-    def residual(p):
-        return at(p)[0] - observed
-
-    def jacobian(p):
-        return at(p)[1]
-
-    observed = np.concatenate(obs)
-    x0 = np.r_[r0, phi0, ends0.ravel(), math.log(beam0)]
-    lo = np.r_[range_m[0], phi0 - search_rad, ends0.ravel() - search_rad, math.log(0.5 * step)]
-    hi = np.r_[range_m[-1], phi0 + search_rad, ends0.ravel() + search_rad, math.log(beam_bound_rad)]
-    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
-    fit = least_squares(residual, x0, jac=jacobian, bounds=(lo, hi), x_scale="jac")
+    fit = least_squares(lambda p: at(p)[0] - observed, x0, jac=lambda p: at(p)[1], bounds=(lo, hi), x_scale="jac")
     res = fit.fun
     m = res.size
     if m <= x0.size:
@@ -200,25 +241,33 @@ def fit_face(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarray, refs_
     ss = float(res @ res)
     # a misfit is smooth, not white: the residual's correlation from one position to the next
     # thins the independent samples, as (1 + rho) / (1 - rho) (as TemplateFit.covariance does)
-    splits = np.cumsum([c.size for c in cols])[:-1]
     lagged = sum(float(q[1:] @ q[:-1]) for q in np.split(res, splits))
     rho = min(max(lagged / ss, 0.0), 0.999) if ss > 0 else 0.0
-    cov = ss / (m - x0.size) * (1.0 + rho) / (1.0 - rho) * np.linalg.inv(info)[:2, :2]
-    return FaceFit(math.sqrt(ss / m), float(fit.x[0]), float(fit.x[1]), cov,
-                   fit.x[2:2 + 2 * s].reshape(s, 2), math.exp(float(fit.x[-1])))
+    cov = ss / (m - x0.size) * (1.0 + rho) / (1.0 - rho) * np.linalg.inv(info)
+    return ss, fit.x, cov, background
+
+
+def _blend(range_m: np.ndarray, r: float) -> tuple[int, float, float]:
+    """The reference pair (i, i + 1) about range ``r``, the blend f of the farther one and the
+    pair's gap (m)."""
+    i = int(np.clip(np.searchsorted(range_m, r) - 1, 0, range_m.size - 2))
+    gap = float(range_m[i + 1] - range_m[i])
+    return i, (r - range_m[i]) / gap, gap
 
 
 def model(p: np.ndarray, window_rad: np.ndarray, cols: list, refs_v: np.ndarray, slopes: np.ndarray,
-          range_m: np.ndarray, saturation_v: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The face model (see the module) at ``p = (r, phi, a_0, b_0, ..., ln sigma)``, sensor by
-    sensor on its positions ``cols[k]`` of ``window_rad``: (readings (c_k,), their derivatives
-    in every parameter (c_k, len(p))), clipped at ``saturation_v`` (no derivative there).
-    ``slopes`` is d refs_v / d theta, as ``refs_v (n, s, w)`` at ``range_m (n,)``."""
-    n = range_m.size
-    r, phi, sigma = p[0], p[1], math.exp(p[-1])
-    i = int(np.clip(np.searchsorted(range_m, r) - 1, 0, n - 2))
-    gap = range_m[i + 1] - range_m[i]
-    f = (r - range_m[i]) / gap
+          range_m: np.ndarray, saturation_v: float, background: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The face model (see the module) at ``p = (r, phi, a_0, b_0, ..., ln sigma[, r_b])``
+    (``r_b`` with ``background``: the wall behind), sensor by sensor on its positions
+    ``cols[k]`` of ``window_rad``: (readings (c_k,), their derivatives in every parameter
+    (c_k, len(p))), clipped at ``saturation_v`` (no derivative there). ``slopes`` is
+    d refs_v / d theta, as ``refs_v (n, s, w)`` at ``range_m (n,)``."""
+    r, phi = p[0], p[1]
+    sigma = math.exp(p[-2] if background else p[-1])
+    s_col = p.size - 2 if background else p.size - 1                     # ln sigma's column
+    i, f, gap = _blend(range_m, r)
+    if background:
+        ib, fb, gap_b = _blend(range_m, p[-1])
     out = []
     for k, c in enumerate(cols):
         x = window_rad[c]
@@ -228,15 +277,25 @@ def model(p: np.ndarray, window_rad: np.ndarray, cols: list, refs_v: np.ndarray,
         ra, rb = (np.interp(x - phi, window_rad, refs_v[q, k], left=0.0, right=0.0) for q in (i, i + 1))
         ref = ra * (1.0 - f) + rb * f
         slope = np.interp(x - phi, window_rad, slopes[i, k] * (1.0 - f) + slopes[i + 1, k] * f, left=0.0, right=0.0)
-        value = win * ref
-        live = value < saturation_v                                            # clipped: no derivative
         jac = np.zeros((x.size, p.size))
         jac[:, 0] = win * (rb - ra) / gap
         jac[:, 1] = -win * slope
+        edge = ref                                        # what the window's move trades: face for behind
+        value = win * ref
+        if background:
+            ba, bb = (np.interp(x - phi, window_rad, refs_v[q, k], left=0.0, right=0.0) for q in (ib, ib + 1))
+            behind = ba * (1.0 - fb) + bb * fb
+            slope_b = np.interp(x - phi, window_rad, slopes[ib, k] * (1.0 - fb) + slopes[ib + 1, k] * fb,
+                                left=0.0, right=0.0)
+            value = value + (1.0 - win) * behind
+            edge = ref - behind
+            jac[:, 1] -= (1.0 - win) * slope_b
+            jac[:, -1] = (1.0 - win) * (bb - ba) / gap_b
+        live = value < saturation_v                                            # clipped: no derivative
         pdf_lo, pdf_hi = np.exp(-0.5 * lo_k ** 2), np.exp(-0.5 * hi_k ** 2)
-        jac[:, 2 + 2 * k] = -pdf_lo * down * ref / (sigma * math.sqrt(2 * math.pi))
-        jac[:, 3 + 2 * k] = up * pdf_hi * ref / (sigma * math.sqrt(2 * math.pi))
-        jac[:, -1] = -(pdf_lo * lo_k * down + up * pdf_hi * hi_k) * ref / math.sqrt(2 * math.pi)
+        jac[:, 2 + 2 * k] = -pdf_lo * down * edge / (sigma * math.sqrt(2 * math.pi))
+        jac[:, 3 + 2 * k] = up * pdf_hi * edge / (sigma * math.sqrt(2 * math.pi))
+        jac[:, s_col] = -(pdf_lo * lo_k * down + up * pdf_hi * hi_k) * edge / math.sqrt(2 * math.pi)
         jac[~live] = 0.0
         out.append((np.minimum(value, saturation_v), jac))
     return out

@@ -207,4 +207,4 @@ def test_bad_detector_settings_name_the_key(item, message):
 
     with pytest.raises(ConfigError, match=message):
         load_session(default_config_path("room.yaml"), [item])
-    assert load_session(default_config_path("room.yaml"), ["detector.narrow_faces=fitted"]).detector.narrow_faces == "fitted"
+    assert load_session(default_config_path("room.yaml"), ["detector.narrow_faces=cut-short"]).detector.narrow_faces == "cut-short"

@@ -511,27 +511,39 @@ def test_workers_given_up_on_while_their_pool_is_made_do_not_linger(monkeypatch)
 
 # -- a face narrower than the references' hump, between two cliffs ---------------------------
 @pytest.fixture(scope="module")
-def fitted(cache):
-    """The room's detector with ``detector.narrow_faces: fitted``."""
-    return build_detector(load_session(ROOM, ["detector.narrow_faces=fitted"]))
+def fitted(det):
+    """The room's detector: ``detector.narrow_faces: fitted`` is the default."""
+    assert det.settings.narrow_faces == "fitted"
+    return det
+
+
+@pytest.fixture(scope="module")
+def cut_short(cache):
+    """The room's detector with ``detector.narrow_faces: cut-short``: such faces undecided."""
+    return build_detector(load_session(ROOM, ["detector.narrow_faces=cut-short"]))
 
 
 @pytest.mark.parametrize("seed", [None, 4])
 @pytest.mark.parametrize("x_m", [1.5, 1.75])
-def test_a_pillars_face_seen_from_over_its_end_is_a_plane_at_its_normal(cfg, det, fitted, seed, x_m):
+def test_a_pillars_face_seen_from_over_its_end_is_a_plane_at_its_normal(cfg, cut_short, fitted, seed, x_m):
     """The corridor's pillar: 30 cm square, 15 cm off a painted wall, the table 40 cm out from
     its face and over one end of it (x 1.5 m) or 5 cm in from the other (1.75 m). The face is
-    seen from its normal to 37 or 29 deg past it, between two cliffs: no plane reference has
-    so narrow a hump, and the return is undecided (``narrow_faces: cut-short``, the default).
-    Fitted through the face's window (``fitted``) it is the face at 40 cm, its normal
-    straight down (-90 deg); an edge found is at a corner of the face."""
+    seen from its normal to 37 or 29 deg past it, between two
+    cliffs: no plane reference has so narrow a hump, and the return is undecided
+    (``narrow_faces: cut-short``). Fitted through the face's window (``fitted``, the default) it is the
+    face at 40 cm, its normal straight down (-90 deg), and an edge found is at a corner of
+    the face; but over the end itself the face's light is its slope alone, and it stays
+    undecided."""
     paint = cfg.targets.materials["white_paint"]
     corners = [(1.5, 0.45), (1.8, 0.45)]
     w = World.from_shapes([(LineString([(0.0, 0.0), (3.3, 0.0)]), paint),
                            (Polygon([(1.5, 0.15), (1.8, 0.15), *corners[::-1]]), paint)])
     pose = (x_m, 0.85, 0.0)
-    assert [d.type for d in detect(cfg, det, w, pose, seed)] == [UNDECIDED]
+    assert [d.type for d in detect(cfg, cut_short, w, pose, seed)] == [UNDECIDED]
     found = detect(cfg, fitted, w, pose, seed)
+    if x_m == 1.5:
+        assert [d.type for d in found] == [UNDECIDED]
+        return
     faces = of_type(found, "plane")
     assert len(faces) == 1 and not of_type(found, UNDECIDED)
     assert faces[0].range_m == pytest.approx(0.40, abs=0.005)
@@ -561,7 +573,7 @@ def test_the_face_fit_recovers_the_faces_range_normal_ends_and_beam_from_its_own
         window = ndtr((x - ends[k, 0]) / sigma) * ndtr((ends[k, 1] - x) / sigma)
         scan_v[k] = window * np.interp(x - phi, x, ref) + rng.normal(0.0, fitted.noise_v, x.size)
     mask = scan_v > fitted.floor_v
-    fit = fit_face(x, scan_v, mask, refs.scans, refs.range_m, lib.saturation_v, fitted._beam_bound_rad[variant])
+    fit = fit_face(x, scan_v, mask, refs.scans, refs.range_m, lib.saturation_v, fitted._beam_bound_rad)
     sd = np.sqrt(np.diag(fit.covariance))
     assert abs(fit.range_m - r_true) < 4 * sd[0] and sd[0] < 0.002
     assert abs(fit.azimuth_rad - phi) < 4 * sd[1] and sd[1] < math.radians(0.3)
@@ -570,25 +582,108 @@ def test_the_face_fit_recovers_the_faces_range_normal_ends_and_beam_from_its_own
     assert fit.rms_v == pytest.approx(fitted.noise_v, rel=0.2)
 
 
-def test_the_face_models_jacobian_equals_its_finite_differences():
-    """The analytic derivatives of the face model in range, normal, each end and the beam's
-    log-width against central differences, on smooth plane references (Gaussian humps whose
-    height falls with range) on a fine grid."""
+@pytest.mark.parametrize("background", [False, True])
+def test_the_face_models_jacobian_equals_its_finite_differences(background):
+    """The analytic derivatives of the face model in range, normal, each end, the beam's
+    log-width and (with a wall behind) that wall's range against central differences, on
+    smooth plane references (Gaussian humps whose height falls with range) on a fine grid."""
     from irmap.face import model
 
     x = np.radians(np.arange(-60.0, 60.0001, 0.05))
-    range_m = np.array([0.3, 0.4, 0.5])
+    range_m = np.array([0.3, 0.4, 0.5, 0.6, 0.7])
     refs = np.stack([[a * np.exp(-0.5 * ((x - d) / math.radians(25.0)) ** 2) for d in (-0.02, 0.02)]
-                     for a in (6.0, 3.5, 2.0)])                                  # (3, 2, w)
+                     for a in (6.0, 3.5, 2.0, 1.3, 0.9)])                       # (5, 2, w)
     slopes = np.gradient(refs, x[1] - x[0], axis=-1)
     cols = [np.nonzero(np.abs(x) < math.radians(40.0))[0]] * 2
-    p = np.array([0.43, math.radians(4.0), *np.radians([-15.0, 18.0, -12.0, 21.0]), math.log(math.radians(2.5))])
-    jac = np.concatenate([j for _, j in model(p, x, cols, refs, slopes, range_m, 10.0)])
+    p = np.array([0.43, math.radians(4.0), *np.radians([-15.0, 18.0, -12.0, 21.0]), math.log(math.radians(2.5)),
+                  *([0.64] if background else [])])
+
+    def readings(q):
+        return np.concatenate([v for v, _ in model(q, x, cols, refs, slopes, range_m, 10.0, background)])
+
+    jac = np.concatenate([j for _, j in model(p, x, cols, refs, slopes, range_m, 10.0, background)])
     h = 1e-5
     for c in range(p.size):
         up, down = p.copy(), p.copy()
         up[c] += h
         down[c] -= h
-        fd = (np.concatenate([v for v, _ in model(up, x, cols, refs, slopes, range_m, 10.0)])
-              - np.concatenate([v for v, _ in model(down, x, cols, refs, slopes, range_m, 10.0)])) / (2 * h)
+        fd = (readings(up) - readings(down)) / (2 * h)
         assert np.abs(fd - jac[:, c]).max() < 2e-3 * np.abs(jac[:, c]).max(), c
+    if background:
+        # past both ends, the readings are the wall behind's: its reference at 0.64 m
+        far = np.abs(x[cols[0]] - math.radians(3.0)) > math.radians(45.0)
+        behind = 0.6 * refs[3, 0] + 0.4 * refs[4, 0]
+        got = readings(p)[:cols[0].size]
+        assert np.allclose(got[far], np.interp(x[cols[0]][far] - p[1], x, behind), rtol=1e-6)
+
+
+def test_the_face_fit_finds_the_wall_behind_a_face_from_the_models_own_scan(fitted):
+    """An identity, with a wall in reach behind the face: a scan that the face model makes
+    of a face at 40 cm (a blend of two grid ranges) before a parallel wall at 60 cm, with
+    the references' noise, gives back the face's range and normal, its ends, the beam and
+    that wall's range; without the wall in the model, the same scan fits worse."""
+    from scipy.special import ndtr
+    from irmap.face import fit_face
+
+    variant = next(v for v in fitted.libraries if v.name == "white_paint/r4.8cm")
+    lib = fitted.libraries[variant]
+    refs = lib["plane"]
+    x = fitted.window_rad
+    j = int(np.searchsorted(refs.range_m, 0.40))
+    frac, phi, sigma = 0.3, math.radians(-2.0), math.radians(3.0)
+    r_true = refs.range_m[j] + frac * (refs.range_m[j + 1] - refs.range_m[j])
+    jb = int(np.searchsorted(refs.range_m, 0.60))
+    ends = np.radians([[-18.0, 15.0], [-13.0, 20.0]])
+    rng = np.random.default_rng(11)
+    scan_v = np.zeros((2, x.size))
+    for k in range(2):
+        ref = (1 - frac) * refs.scans[j, k] + frac * refs.scans[j + 1, k]
+        window = ndtr((x - ends[k, 0]) / sigma) * ndtr((ends[k, 1] - x) / sigma)
+        scan_v[k] = (window * np.interp(x - phi, x, ref) + (1 - window) * np.interp(x - phi, x, refs.scans[jb, k])
+                     + rng.normal(0.0, fitted.noise_v, x.size))
+    mask = scan_v > fitted.floor_v
+    fit = fit_face(x, scan_v, mask, refs.scans, refs.range_m, lib.saturation_v, fitted._beam_bound_rad)
+    sd = np.sqrt(np.diag(fit.parameter_covariance))
+    assert abs(fit.range_m - r_true) < 4 * sd[0] and sd[0] < 0.002
+    assert abs(fit.azimuth_rad - phi) < 4 * sd[1] and sd[1] < math.radians(0.3)
+    assert np.allclose(fit.ends_rad, ends, atol=math.radians(0.3))
+    assert fit.beam_rad == pytest.approx(sigma, rel=0.1)
+    assert fit.background_m == pytest.approx(refs.range_m[jb], abs=4 * sd[-1]) and sd[-1] < 0.01
+    assert fit.rms_v == pytest.approx(fitted.noise_v, rel=0.2)
+
+
+@pytest.fixture(scope="module")
+def wide(cache, tmp_path_factory):
+    """The room's config and detector on the wide-beam rig of the
+    matrix (configs/rigs/wide-bright.yaml: a beam 1.6 times as wide, twice the gain), the
+    references simulated with it."""
+    from irmap.rigs import load_rig
+
+    sensor, targets = load_rig("wide-bright").write(tmp_path_factory.mktemp("wide-bright"))
+    c = load_session(ROOM, [f"sensor={sensor}", f"targets={targets}"])
+    return c, build_detector(c)
+
+
+@pytest.mark.parametrize("x_m,seed", [(1.55, None), (1.65, 2), (1.75, 5)])
+def test_a_pillars_face_before_a_wall_in_reach_is_the_face_and_its_two_edges(wide, x_m, seed):
+    """The corridor's pillar (30 cm square, 15 cm off a painted wall) 40 cm below the table,
+    on the wide-beam rig: the wall behind, 85 cm away, is in its reach, so past the face's
+    ends the readings fall to that wall's light, not to nothing, and the return has no
+    cliffs. Fitted through its window with that wall behind, it is the face at 40 cm, its
+    normal straight down, and an edge at each of its two corners."""
+    c, d = wide
+    paint = c.targets.materials["white_paint"]
+    corners = [(1.5, 0.45), (1.8, 0.45)]
+    w = World.from_shapes([(LineString([(0.0, 0.0), (3.3, 0.0)]), paint),
+                           (Polygon([(1.5, 0.15), (1.8, 0.15), *corners[::-1]]), paint)])
+    pose = (x_m, 0.85, 0.0)
+    found = d.detect(c.scan.angles_rad(), scan(c, w, pose, seed), c.scan.circular)
+    down = [f for f in of_type(found, "plane") if abs(math.degrees(difference(f.azimuth_rad, -math.pi / 2))) < 10]
+    assert len(down) == 1
+    assert down[0].range_m == pytest.approx(0.40, abs=0.005)
+    assert abs(math.degrees(difference(down[0].azimuth_rad, -math.pi / 2))) < 0.5
+    edges = of_type(found, "edge")
+    assert len(edges) == 2
+    assert sorted(min(range(2), key=lambda i: np.hypot(*(world_point(pose, e) - corners[i]))) for e in edges) == [0, 1]
+    for e in edges:
+        assert min(np.hypot(*(world_point(pose, e) - q)) for q in corners) < 0.02
