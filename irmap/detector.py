@@ -164,8 +164,8 @@ class DetectorSettings:
     #                                         whose bearing is within this of their valley
     narrow_top_fraction: float = 0.5        # a pole's hump on a background is fitted where it reads this much of its peak
     narrow_rms_factor: float = 2.5          # ... to this many times the ordinary residual allowance
-    narrow_faces: str = "fitted"            # a face that fits no plane reference: fitted through its window, or "cut-short": undecided
-    #                                         through its window (irmap.face; see docs/mapping.md)
+    narrow_faces: str = "fitted"            # a face that fits no plane reference: fitted through its window
+    #                                         (irmap.face; see docs/mapping.md), or "cut-short": undecided
 
     CHOICES = {"narrow_faces": ("cut-short", "fitted")}
 
@@ -429,7 +429,9 @@ class Detector:
         if (found is None or found.rms_v > limit) and self.settings.narrow_faces == "fitted" \
                 and all(not (h.lo_valley or h.hi_valley) for h in ret.humps):
             # a face narrower than the references' hump, between two cliffs into nothing
-            face = self._face(sub, mask, centre, limit)
+            # an end of the return at the scan's own end (a partial turn) is not one where its light ends
+            clipped = (not circular and bool(ret.mask[:, 0].any()), not circular and bool(ret.mask[:, -1].any()))
+            face = self._face(sub, mask, centre, limit, clipped)
             if face is not None:
                 return face                             # (the face, its edges)
         if (found is None or found.rms_v > limit) and sub.shape[0] > 1:
@@ -472,7 +474,7 @@ class Detector:
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
                              variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
 
-    def _face(self, sub, mask, centre_rad, limit_v) -> tuple[RoomDetection, list[RoomDetection]] | None:
+    def _face(self, sub, mask, centre_rad, limit_v, clipped=(False, False)) -> tuple[RoomDetection, list[RoomDetection]] | None:
         """A wall seen only between two ends (a pillar's face) and the edges at its ends
         (:meth:`_face_edges`), or None: each unturned variant's
         plane references through the face's window (:func:`irmap.face.fit_face`). The best
@@ -519,19 +521,22 @@ class Detector:
                 return None
         face = RoomDetection("plane", fit.range_m, wrap(centre_rad + fit.azimuth_rad), np.array([0.9, 0.0, 0.05, 0.05]),
                              cov, variant.name, 0.0, fit.rms_v, float(sub.max()))
-        return face, self._face_edges(fit, variant, centre_rad, mask)
+        return face, self._face_edges(fit, variant, centre_rad, mask, clipped)
 
-    def _face_edges(self, fit: FaceFit, variant: Variant, centre_rad: float, mask: np.ndarray) -> list[RoomDetection]:
+    def _face_edges(self, fit: FaceFit, variant: Variant, centre_rad: float, mask: np.ndarray,
+                    clipped=(False, False)) -> list[RoomDetection]:
         """The convex edges at a fitted face's two ends: each at the pair's mean of the angles
         at which the sensors' beams cross it (their parallax cancels, as at a cliff), on the
-        face's line. Its bearing's variance is the fit's, with the floor of a cliff's
-        (``cliff_bearing_sd_deg``). An end is an edge only where past it the light is a
+        face's line. Its bearing's variance is the fit's plus a cliff's (``cliff_bearing_sd_deg``);
+        its range's, the fit's range variance through the line. An end is an edge only where past it the light is a
         wall's behind (the fit's, nearer than the references' farthest range) or nothing
-        (every sensor's return, ``mask (s, w)``, ends within three beam widths of it): where
+        (every sensor's return, ``mask (s, w)``, ends within three beam widths of it, and not
+        at the scan's own end: ``clipped``, (low side, high side)): where
         the readings go on, dimmer, along the same line, the face is a surface meeting
         another of another material (paint meeting a steel panel), not an edge. Nor is an
         end where the face's own light is under the cliff floor (``cliff_min_v``: a face
-        fading out of reach at a slant), nor one seen at more than 72 deg off its normal."""
+        fading out of reach at a slant: the brightest sensor's light, where a cliff asks it of
+        each), nor one seen at more than 72 deg off its normal."""
         s = fit.ends_rad.shape[0]
         lib = self.libraries[variant]["plane"]
         step_m = float(np.min(np.diff(lib.range_m)))
@@ -539,6 +544,8 @@ class Detector:
         out = []
         for side in (0, 1):
             if not behind:
+                if clipped[side]:
+                    continue
                 reach = 3.0 * fit.beam_rad
                 for k in range(s):
                     on = np.nonzero(mask[k])[0]

@@ -50,7 +50,7 @@ class FaceFit(NamedTuple):
     """A face's fit: the residual RMS (V) over the mask, the face's range (m) and normal's
     bearing (rad, in the window), their covariance (2, 2), the ends ``(s, 2)`` (rad, in the
     window: where each sensor's beam crosses them), the beam's width sigma (rad), the range
-    of the wall behind (m; None: nothing in reach behind) and the covariance of every
+    of the wall behind (m; None where the model without it fitted as well or better) and the covariance of every
     parameter ``(q, q)``, in the order (r, phi, a_0, b_0, ..., ln sigma[, r_b])."""
 
     rms_v: float

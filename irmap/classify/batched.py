@@ -13,8 +13,10 @@ sums kept with the library. Two stages:
 
 1. coarse: block means of ``coarse_rad`` (0.6 degrees, 4 positions on the papers' grids),
    every shift within ``search_rad`` of the type's whole-scan cross-correlation with its
-   middle candidate (following an optimum on the edge), the pairs about the one whose
-   readings at the centre of gravity bracket the scan's;
+   middle candidate (following an optimum on the edge, for a type still within
+   ``refine_ratio`` of the best: one out of the running keeps the cost of its first search,
+   in single precision), the pairs about the one whose readings at the centre of gravity
+   bracket the scan's;
 2. fine: full resolution, ``fine_shifts`` either side of the coarse optimum (placed by a
    parabola through the coarse costs; the whole search for a saturated scan) and
    ``fine_pairs`` pairs about the coarse best, for every type whose coarse cost is within
@@ -395,6 +397,14 @@ def _fit_chunk(lib, angles, scans, st: BatchSettings):
     bsq = np.concatenate([np.zeros((n, 1)), np.cumsum((blocks * blocks).sum(axis=1), axis=1)], axis=1)
     coarse_cost = np.full((n, 4), np.inf)
     best_pair, best_u = {}, {}
+    # two humps in every sensor: a corner (paper B's first rule; a plane, an edge or a
+    # cylinder never shows two). The template fit alone can prefer a plane fitted to the
+    # brighter hump of a turned corner, whose references are not turned. Those scans' other
+    # types are out of the running from the start (their costs inf, below)
+    excluded = np.zeros((n, 4), dtype=bool)
+    if st.double_hump_corners and "corner" in kinds:
+        dh = double_humped(blocks.reshape(n * s, pd), lib.noise_v).reshape(n, s).all(axis=1)
+        excluded[np.ix_(np.nonzero(dh)[0], [TARGET_TYPES.index(k) for k in kinds if k != "corner"])] = True
     centre = {k: centres[:, ki].copy() for ki, k in enumerate(kinds)}
     todo = {k: np.arange(n) for k in kinds}
     for attempt in range(_RECENTRES + 1):
@@ -408,6 +418,7 @@ def _fit_chunk(lib, angles, scans, st: BatchSettings):
         # misplaced), for the types still in the running: a type whose edge optimum costs
         # more than refine_ratio times the best type's is not refined, and a further search
         # could only make it cheaper where the correlation misplaced its centre twice
+        coarse_cost[excluded] = np.inf
         floor = coarse_cost.min(axis=1)
         for k, (rows, at) in edges.items():
             keep = coarse_cost[rows, TARGET_TYPES.index(k)] <= st.refine_ratio * floor[rows]
@@ -415,14 +426,6 @@ def _fit_chunk(lib, angles, scans, st: BatchSettings):
             todo[k] = rows[keep]
         if not any(todo[k].size for k in kinds):
             break
-
-    # two humps in every sensor: a corner (paper B's first rule; a plane, an edge or a
-    # cylinder never shows two). The template fit alone can prefer a plane fitted to the
-    # brighter hump of a turned corner, whose references are not turned.
-    if st.double_hump_corners and "corner" in kinds:
-        dh = double_humped(blocks.reshape(n * s, pd), lib.noise_v).reshape(n, s).all(axis=1)
-        others = [TARGET_TYPES.index(k) for k in kinds if k != "corner"]
-        coarse_cost[np.ix_(np.nonzero(dh)[0], others)] = np.inf
 
     # -- fine: full resolution about the coarse optimum, for the types that may win -----------
     cost_out = coarse_cost.copy()
