@@ -46,7 +46,7 @@ from .classify.base import summarize
 from .classify.best import FitDetail, Prepared, TemplateFit
 from .classify.calibration import Calibration, calibrate, _log_softmax
 from .detection import UNDECIDED, Detection
-from .face import FaceFit, beam_width_bound_rad, fit_face, point_widths, wider_than_a_point
+from .face import FaceFit, beam_width_bound_rad, fit_face, point_widths, range_blend, wider_than_a_point
 from .references import ReferenceLibrary
 from .segmentation import Return, returns
 
@@ -541,21 +541,17 @@ class Detector:
         lib = self.libraries[variant]["plane"]
         step_m = float(np.min(np.diff(lib.range_m)))
         behind = fit.background_m is not None and fit.background_m < float(lib.range_m[-1]) - 0.5 * step_m
+        # where each sensor's return ends, (s, 2): low side, high side
+        last = np.array([self.window_rad[np.nonzero(mask[k])[0][[0, -1]]] for k in range(s)])
+        # the face's own light, sensor by sensor: the references at the face's range (s, w)
+        i, f, _ = range_blend(lib.range_m, fit.range_m)
+        ref = lib.scans[i] * (1.0 - f) + lib.scans[i + 1] * f
         out = []
         for side in (0, 1):
-            if not behind:
-                if clipped[side]:
-                    continue
-                reach = 3.0 * fit.beam_rad
-                for k in range(s):
-                    on = np.nonzero(mask[k])[0]
-                    last = self.window_rad[on[0]] if side == 0 else self.window_rad[on[-1]]
-                    if abs(last - fit.ends_rad[k, side]) > reach:
-                        break
-                else:
-                    reach = None
-                if reach is not None:
-                    continue
+            nothing_past = not clipped[side] and bool(np.all(np.abs(last[:, side] - fit.ends_rad[:, side])
+                                                             <= 3.0 * fit.beam_rad))
+            if not (behind or nothing_past):
+                continue
             cols = [2 + 2 * k + side for k in range(s)]
             bearing = float(fit.ends_rad[:, side].mean())
             w = np.full(s, 1.0 / s)
@@ -564,10 +560,6 @@ class Detector:
             c = math.cos(off)
             if c < 0.3:
                 continue
-            # the face's light at its end, sensor by sensor: the reference at the face's range
-            i = int(np.clip(np.searchsorted(lib.range_m, fit.range_m) - 1, 0, lib.range_m.size - 2))
-            f = (fit.range_m - lib.range_m[i]) / (lib.range_m[i + 1] - lib.range_m[i])
-            ref = lib.scans[i] * (1.0 - f) + lib.scans[i + 1] * f                     # (s, w)
             light = max(float(np.interp(fit.ends_rad[k, side] - fit.azimuth_rad, self.window_rad, ref[k]))
                         for k in range(s))
             if light < self.cliff_min_v[variant]:

@@ -40,7 +40,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.special import ndtr
 
-__all__ = ["FaceFit", "beam_width_bound_rad", "fit_face", "point_widths", "wider_than_a_point"]
+__all__ = ["FaceFit", "beam_width_bound_rad", "fit_face", "point_widths", "range_blend", "wider_than_a_point"]
 
 _HALF_WIDTH_SIGMAS = math.sqrt(2.0 * math.log(2.0))   # a Gaussian's half width at half height, in sigmas
 _CLIFF_SIGMAS = 2.0 * 0.8416                          # its 20 % to 80 % rise, in sigmas
@@ -81,7 +81,8 @@ def beam_width_bound_rad(window_rad: np.ndarray, refs: list[tuple[np.ndarray, fl
     widened by the point's own extent, so its hump is at least as wide as the beam; but a
     sensor whose output has an offset below zero (the built-in one's, -0.85 V) cuts a faint
     hump's skirts off, so only a bright one shows the beam's whole width. On the matrix's
-    rigs the brightest pole's sigma is 1.0-1.3 times the simulated beam's."""
+    rigs the brightest pole's sigma is 1.0-1.3 times the simulated beam's (1.4 on the 1 deg
+    scans of coarse-matte)."""
     best = math.inf
     for scans, saturation_v in refs:
         rows = scans.reshape(scans.shape[0], -1, scans.shape[-1])      # (n, s, w)
@@ -247,12 +248,20 @@ def _least_squares(x0, lo, hi, background: bool, observed, splits, window_rad, c
     return ss, fit.x, cov, background
 
 
-def _blend(range_m: np.ndarray, r: float) -> tuple[int, float, float]:
+def range_blend(range_m: np.ndarray, r: float) -> tuple[int, float, float]:
     """The reference pair (i, i + 1) about range ``r``, the blend f of the farther one and the
     pair's gap (m)."""
     i = int(np.clip(np.searchsorted(range_m, r) - 1, 0, range_m.size - 2))
     gap = float(range_m[i + 1] - range_m[i])
     return i, (r - range_m[i]) / gap, gap
+
+
+def _reference_at(u, window_rad, refs_v, slopes, k, i, f):
+    """Sensor k's references i and i + 1 at the window angles ``u``, their blend ``f`` of the
+    farther one, and the blend's slope (d / d theta): (R_i, R_i+1, R, dR) each like ``u``."""
+    ra, rb = (np.interp(u, window_rad, refs_v[q, k], left=0.0, right=0.0) for q in (i, i + 1))
+    slope = np.interp(u, window_rad, slopes[i, k] * (1.0 - f) + slopes[i + 1, k] * f, left=0.0, right=0.0)
+    return ra, rb, ra * (1.0 - f) + rb * f, slope
 
 
 def model(p: np.ndarray, window_rad: np.ndarray, cols: list, refs_v: np.ndarray, slopes: np.ndarray,
@@ -265,28 +274,23 @@ def model(p: np.ndarray, window_rad: np.ndarray, cols: list, refs_v: np.ndarray,
     r, phi = p[0], p[1]
     sigma = math.exp(p[-2] if background else p[-1])
     s_col = p.size - 2 if background else p.size - 1                     # ln sigma's column
-    i, f, gap = _blend(range_m, r)
+    i, f, gap = range_blend(range_m, r)
     if background:
-        ib, fb, gap_b = _blend(range_m, p[-1])
+        ib, fb, gap_b = range_blend(range_m, p[-1])
     out = []
     for k, c in enumerate(cols):
         x = window_rad[c]
         lo_k, hi_k = (x - p[2 + 2 * k]) / sigma, (p[3 + 2 * k] - x) / sigma
         up, down = ndtr(lo_k), ndtr(hi_k)
         win = up * down
-        ra, rb = (np.interp(x - phi, window_rad, refs_v[q, k], left=0.0, right=0.0) for q in (i, i + 1))
-        ref = ra * (1.0 - f) + rb * f
-        slope = np.interp(x - phi, window_rad, slopes[i, k] * (1.0 - f) + slopes[i + 1, k] * f, left=0.0, right=0.0)
+        ra, rb, ref, slope = _reference_at(x - phi, window_rad, refs_v, slopes, k, i, f)
         jac = np.zeros((x.size, p.size))
         jac[:, 0] = win * (rb - ra) / gap
         jac[:, 1] = -win * slope
         edge = ref                                        # what the window's move trades: face for behind
         value = win * ref
         if background:
-            ba, bb = (np.interp(x - phi, window_rad, refs_v[q, k], left=0.0, right=0.0) for q in (ib, ib + 1))
-            behind = ba * (1.0 - fb) + bb * fb
-            slope_b = np.interp(x - phi, window_rad, slopes[ib, k] * (1.0 - fb) + slopes[ib + 1, k] * fb,
-                                left=0.0, right=0.0)
+            ba, bb, behind, slope_b = _reference_at(x - phi, window_rad, refs_v, slopes, k, ib, fb)
             value = value + (1.0 - win) * behind
             edge = ref - behind
             jac[:, 1] -= (1.0 - win) * slope_b

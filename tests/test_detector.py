@@ -552,28 +552,42 @@ def test_a_pillars_face_seen_from_over_its_end_is_a_plane_at_its_normal(cfg, cut
         assert min(np.hypot(*(world_point(pose, e) - c)) for c in corners) < 0.03
 
 
-def test_the_face_fit_recovers_the_faces_range_normal_ends_and_beam_from_its_own_model(fitted):
-    """An identity: a scan made by the face model itself (a plane reference between two
-    grid ranges, shifted, through a window of known ends and beam, with the references'
-    noise) gives back what made it."""
+def face_scan(det, j, frac, phi, sigma, ends, seed, behind=None):
+    """A scan (2, w) that the face model itself makes on ``det``'s window, from the painted
+    variant's plane references (returned with its library): the blend ``frac`` of references
+    j and j + 1, shifted by ``phi``, through windows of ``ends (2, 2)`` and beam ``sigma``;
+    past the ends, reference ``behind`` (the wall behind) or nothing; with the references'
+    noise."""
     from scipy.special import ndtr
-    from irmap.face import fit_face
 
-    variant = next(v for v in fitted.libraries if v.name == "white_paint/r4.8cm")
-    lib = fitted.libraries[variant]
+    variant = next(v for v in det.libraries if v.name == "white_paint/r4.8cm")
+    lib = det.libraries[variant]
     refs = lib["plane"]
-    x = fitted.window_rad
-    j, frac, phi, sigma = 8, 0.4, math.radians(3.0), math.radians(2.5)
-    r_true = refs.range_m[j] + frac * (refs.range_m[j + 1] - refs.range_m[j])
-    ends = np.radians([[-16.0, 21.0], [-12.0, 25.0]])
-    rng = np.random.default_rng(7)
+    x = det.window_rad
+    rng = np.random.default_rng(seed)
     scan_v = np.zeros((2, x.size))
     for k in range(2):
         ref = (1 - frac) * refs.scans[j, k] + frac * refs.scans[j + 1, k]
         window = ndtr((x - ends[k, 0]) / sigma) * ndtr((ends[k, 1] - x) / sigma)
-        scan_v[k] = window * np.interp(x - phi, x, ref) + rng.normal(0.0, fitted.noise_v, x.size)
+        scan_v[k] = window * np.interp(x - phi, x, ref) + rng.normal(0.0, det.noise_v, x.size)
+        if behind is not None:
+            scan_v[k] += (1 - window) * np.interp(x - phi, x, refs.scans[behind, k])
+    return scan_v, lib
+
+
+def test_the_face_fit_recovers_the_faces_range_normal_ends_and_beam_from_its_own_model(fitted):
+    """An identity: a scan made by the face model itself (a plane reference between two
+    grid ranges, shifted, through a window of known ends and beam, with the references'
+    noise) gives back what made it."""
+    from irmap.face import fit_face
+
+    j, frac, phi, sigma = 8, 0.4, math.radians(3.0), math.radians(2.5)
+    ends = np.radians([[-16.0, 21.0], [-12.0, 25.0]])
+    scan_v, lib = face_scan(fitted, j, frac, phi, sigma, ends, 7)
+    refs = lib["plane"]
+    r_true = refs.range_m[j] + frac * (refs.range_m[j + 1] - refs.range_m[j])
     mask = scan_v > fitted.floor_v
-    fit = fit_face(x, scan_v, mask, refs.scans, refs.range_m, lib.saturation_v, fitted._beam_bound_rad)
+    fit = fit_face(fitted.window_rad, scan_v, mask, refs.scans, refs.range_m, lib.saturation_v, fitted._beam_bound_rad)
     sd = np.sqrt(np.diag(fit.covariance))
     assert abs(fit.range_m - r_true) < 4 * sd[0] and sd[0] < 0.002
     assert abs(fit.azimuth_rad - phi) < 4 * sd[1] and sd[1] < math.radians(0.3)
@@ -621,28 +635,18 @@ def test_the_face_fit_finds_the_wall_behind_a_face_from_the_models_own_scan(fitt
     """An identity, with a wall in reach behind the face: a scan that the face model makes
     of a face at 40 cm (a blend of two grid ranges) before a parallel wall at 60 cm, with
     the references' noise, gives back the face's range and normal, its ends, the beam and
-    that wall's range; without the wall in the model, the same scan fits worse."""
-    from scipy.special import ndtr
+    that wall's range."""
     from irmap.face import fit_face
 
-    variant = next(v for v in fitted.libraries if v.name == "white_paint/r4.8cm")
-    lib = fitted.libraries[variant]
-    refs = lib["plane"]
-    x = fitted.window_rad
-    j = int(np.searchsorted(refs.range_m, 0.40))
+    range_m = next(lib for v, lib in fitted.libraries.items() if v.name == "white_paint/r4.8cm")["plane"].range_m
+    j, jb = int(np.searchsorted(range_m, 0.40)), int(np.searchsorted(range_m, 0.60))
     frac, phi, sigma = 0.3, math.radians(-2.0), math.radians(3.0)
-    r_true = refs.range_m[j] + frac * (refs.range_m[j + 1] - refs.range_m[j])
-    jb = int(np.searchsorted(refs.range_m, 0.60))
     ends = np.radians([[-18.0, 15.0], [-13.0, 20.0]])
-    rng = np.random.default_rng(11)
-    scan_v = np.zeros((2, x.size))
-    for k in range(2):
-        ref = (1 - frac) * refs.scans[j, k] + frac * refs.scans[j + 1, k]
-        window = ndtr((x - ends[k, 0]) / sigma) * ndtr((ends[k, 1] - x) / sigma)
-        scan_v[k] = (window * np.interp(x - phi, x, ref) + (1 - window) * np.interp(x - phi, x, refs.scans[jb, k])
-                     + rng.normal(0.0, fitted.noise_v, x.size))
+    scan_v, lib = face_scan(fitted, j, frac, phi, sigma, ends, 11, behind=jb)
+    refs = lib["plane"]
+    r_true = refs.range_m[j] + frac * (refs.range_m[j + 1] - refs.range_m[j])
     mask = scan_v > fitted.floor_v
-    fit = fit_face(x, scan_v, mask, refs.scans, refs.range_m, lib.saturation_v, fitted._beam_bound_rad)
+    fit = fit_face(fitted.window_rad, scan_v, mask, refs.scans, refs.range_m, lib.saturation_v, fitted._beam_bound_rad)
     sd = np.sqrt(np.diag(fit.parameter_covariance))
     assert abs(fit.range_m - r_true) < 4 * sd[0] and sd[0] < 0.002
     assert abs(fit.azimuth_rad - phi) < 4 * sd[1] and sd[1] < math.radians(0.3)
