@@ -11,7 +11,12 @@ The filter keeps every landmark it made; the map leaves some out (``confirmed = 
   what looked like its end was a change of surface (a steel panel turns dark at an oblique
   view), not a convex edge;
 - two confirmed points of compatible types within the new-landmark gate of each other, and
-  nearer than ``same_point_m``: one landmark made twice; the one seen more often stays.
+  nearer than ``same_point_m``: one landmark made twice; the one seen more often stays;
+- a confirmed point inside a confirmed cylinder (its centre nearer to the cylinder's centre
+  than the sum of their radii, a corner's or edge's being 0): solids do not overlap, so it is
+  the cylinder made twice, whatever the gate says (a wide beam that sees the wall behind a
+  table leg from one side reads it 3 cm long there, with a range sigma of 3 mm); the one
+  seen more often stays.
 
 The distances are a :class:`Cleaning`, a config's ``mapping.cleaning:`` section
 (docs/mapping.md); the gate is the mapper's new-landmark gate (a chi-square value).
@@ -69,8 +74,14 @@ def _one_point_once(out: list[LandmarkEstimate], new_gate: float, c: Cleaning) -
     if len(points) < 2:
         return
     xy = np.array([lm.mean for lm in points])
-    near = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1)) < c.same_point_m
+    apart = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+    radius = np.array([lm.radius_m if lm.type == "cylinder" else 0.0 for lm in points])
+    overlap = (apart < radius[:, None] + radius[None, :]) & ((radius[:, None] > 0) | (radius[None, :] > 0))
+    near = apart < c.same_point_m
     for i, a in enumerate(points):
+        if any(points[j].confirmed for j in np.nonzero(overlap[i, :i])[0]):
+            a.confirmed = False
+            continue
         for j in np.nonzero(near[i, :i])[0]:
             b = points[j]
             if b.confirmed and b.type in compatible(a.type):

@@ -417,7 +417,7 @@ class Detector:
                 # from its ends
                 core = mask & (sub >= 0.8 * sub.max(axis=1, keepdims=True))
                 for part in (core, away):
-                    plane = None if part is None else self._best(sub, part, ("plane",), turned=False, summary=summary)
+                    plane = None if part is None else self._plane_on(sub, mask, part, summary, limit)
                     if plane is not None and plane.rms_v < found.rms_v:
                         found, from_core = plane, part is core
             elif away is not None:
@@ -473,6 +473,22 @@ class Detector:
         cov = cov * near_limit(rms, limit)
         return RoomDetection(kind, range_m, azimuth, post, cov, variant.name,
                              variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
+
+    def _plane_on(self, sub, mask, part, summary, limit_v) -> _Best | None:
+        """The plane fitted on ``part`` of a return's ``mask``, its core or its middle. So
+        little of a return may fit several surfaces within ``limit_v`` at ranges far apart
+        (the noisy-glossy rig's wooden door at 45 cm fitted aluminium at 76 cm on its top
+        fifth as well as wood at 45), so of those the surface is the one whose plane fits the
+        whole return best: its flanks tell one surface's light from another's."""
+        fits = [f for f in (self._best(sub, part, ("plane",), turned=False, summary=summary, only=v)
+                            for v in self.libraries if not v.edge_orientation_rad) if f is not None]
+        if not fits:
+            return None
+        good = [f for f in fits if f.rms_v <= limit_v]
+        if len(good) < 2:
+            return min(fits, key=lambda f: f.rms_v)
+        whole = [self._best(sub, mask, ("plane",), turned=False, summary=summary, only=f.variant) for f in good]
+        return min(zip(good, whole), key=lambda fw: math.inf if fw[1] is None else fw[1].rms_v)[0]
 
     def _face(self, sub, mask, centre_rad, limit_v, clipped=(False, False)) -> tuple[RoomDetection, list[RoomDetection]] | None:
         """A wall seen only between two ends (a pillar's face) and the edges at its ends

@@ -691,3 +691,35 @@ def test_a_pillars_face_before_a_wall_in_reach_is_the_face_and_its_two_edges(wid
     assert sorted(min(range(2), key=lambda i: np.hypot(*(world_point(pose, e) - corners[i]))) for e in edges) == [0, 1]
     for e in edges:
         assert min(np.hypot(*(world_point(pose, e) - q)) for q in corners) < 0.02
+
+
+@pytest.fixture(scope="module")
+def glossy(cache, tmp_path_factory):
+    """The corridor's config and detector on the matrix's glossy rig
+    (configs/rigs/noisy-glossy.yaml: twice the noise, a specular lobe three times as strong),
+    the references simulated with it."""
+    from irmap.rigs import load_rig
+
+    sensor, targets = load_rig("noisy-glossy").write(tmp_path_factory.mktemp("noisy-glossy"))
+    c = load_session(default_config_path("corridor.yaml"), [f"sensor={sensor}", f"targets={targets}"])
+    return c, build_detector(c)
+
+
+@pytest.mark.parametrize("seed", [None, 1, 3])
+def test_a_wooden_door_near_its_end_is_wood_at_its_range_not_a_brighter_surface_farther(glossy, seed):
+    """The corridor's wooden door 45 cm away, its end 13 cm to the side of the normal's foot
+    and the painted wall beyond it (the noisy-glossy rig's stop 65 of seed 102): the mixed
+    return fits no reference whole, and its top fits aluminium at 76 cm as well as wood at
+    45. The whole return's flanks say wood: one plane, at 45 cm (seed 3 was aluminium at 76
+    cm before; on other seeds the top fits neither within the limit, and it is undecided)."""
+    c, d = glossy
+    paint, wood = c.targets.materials["white_paint"], c.targets.materials["wood"]
+    w = World.from_shapes([(LineString([(-1.5, 0.45), (-0.867, 0.45)]), paint),
+                           (LineString([(-0.867, 0.448), (0.133, 0.448)]), wood),
+                           (LineString([(0.133, 0.45), (1.5, 0.45)]), paint)])
+    pose = (0.0, 0.0, 0.0)
+    found = d.detect(c.scan.angles_rad(), scan(c, w, pose, seed), c.scan.circular)
+    walls = of_type(found, "plane")
+    assert len(walls) == 1
+    assert walls[0].range_m == pytest.approx(0.449, abs=0.01)
+    assert abs(math.degrees(difference(walls[0].azimuth_rad, math.pi / 2))) < 1.5

@@ -1,5 +1,6 @@
 """The EKF mapper on synthetic detections: known truth in, map out, in both modes."""
 
+import dataclasses
 import math
 import warnings
 
@@ -191,6 +192,27 @@ def test_two_points_the_new_gate_cannot_tell_apart_are_one_landmark_on_the_map()
     assert all(lm.confirmed for lm in lms)
     # the distance is a setting: closer than same_point_m only
     assert [lm.confirmed for lm in clean(lms, NEW_GATE, Cleaning(same_point_m=0.004))] == [True, True, True]
+
+
+def test_a_point_inside_a_cylinder_is_that_cylinder_made_twice_whatever_the_gate_says():
+    """A table leg (radius 4.8 cm) seen 7 times, and a second cylinder landmark 3.2 cm from
+    it seen 3 times with 3 mm sigmas (the new-landmark gate tells them apart): two solids do
+    not overlap, so the map keeps the one seen more often. A corner 3 cm from the leg's
+    centre is inside it too; a cylinder 10 cm away and a corner 6 cm away are not."""
+    tight = np.diag([0.003 ** 2, 0.003 ** 2])
+
+    def leg(i, mean, sightings, r=0.048, kind="cylinder"):
+        lm = _est(i, kind, mean, sightings, cov=tight)
+        return dataclasses.replace(lm, radius_m=r if kind == "cylinder" else 0.0)
+
+    d = np.array([0.0, 0.032])
+    assert float(d @ np.linalg.solve(2 * tight, d)) > NEW_GATE
+    lms = [leg(0, (1.2, 0.8), 7), leg(1, (1.2, 0.832), 3), leg(2, (1.2, 0.7), 2), leg(3, (1.23, 0.8), 4, kind="corner"),
+           leg(4, (1.14, 0.8), 5, kind="corner")]
+    assert [lm.confirmed for lm in clean(lms, NEW_GATE)] == [True, False, True, False, True]
+    # the one seen more often stays, whichever was made first
+    lms[1] = dataclasses.replace(lms[1], sightings=9)
+    assert [lm.confirmed for lm in clean(lms, NEW_GATE)] == [False, True, True, False, True]
 
 
 def test_two_walls_the_new_gate_cannot_tell_apart_are_one_line_on_the_map():
