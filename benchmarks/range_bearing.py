@@ -42,7 +42,9 @@ outliers are undeclared, so a filter that fuses them is overconfident).
 evenly spaced steps per robot and its mean compared with the 95 % band of a mean of that many
 independent 3-dof chi-square values. The steps of one run are correlated (a map error stays),
 so that band is strict: with no outliers (``--outlier-rate 0``), single runs of 10^4
-sightings on seeds 101-104 gave 2.4, 4.3, 2.4 and 3.5, averaging 3.15.
+sightings on seeds 101-104 gave 2.4, 4.3, 2.4 and 3.5, averaging 3.15. With several seeds,
+the Monte Carlo test as well: at each evaluation, the NEES averaged over the runs (which are
+independent) against the 95 % band of a 3N-dof chi-square over N (:func:`nees_over_runs`).
 
 The truth (landmarks, paths, noise) is simulated here with its own pose algebra, apart from
 the code under test. Seeds: the world of seed s uses numpy Generators seeded [s, purpose].
@@ -451,7 +453,8 @@ def run_slam(world: World, mapper_kw: dict, nees_every: int = 1) -> dict:
                nees_mean=[float(np.mean(v)) if v else None for v in nees_k],
                nees_steps=int(sum(len(v) for v in nees_k)),
                nees_all_mean=float(np.mean(np.concatenate(nees_k))) if any(nees_k) else None,
-               nees_over_97_5=[float(np.mean(np.array(v) > NEES_HI_1)) if v else None for v in nees_k])
+               nees_over_97_5=[float(np.mean(np.array(v) > NEES_HI_1)) if v else None for v in nees_k],
+               nees_series=[[float(e) for e in v] for v in nees_k])
     return out
 
 
@@ -656,6 +659,9 @@ def main(argv=None) -> int:
         for seed in seeds:
             report["long"].append(long_session(seed, args.sightings, mapper_kw, spec))
             print_long(report["long"][-1])
+        if len(seeds) > 1:
+            report["long_nees_runs"] = nees_over_runs([r["slam"]["nees_series"] for r in report["long"]])
+            print_nees_over_runs(report["long_nees_runs"])
     else:
         print(f"range-bearing mapping, seeds {seed_text(seeds)}: {args.clusters} clusters of 3-5 points "
               f"{spec.spacing_m * 100:.0f} cm apart in {spec.area_m[0]:.0f} x {spec.area_m[1]:.0f} m, "
@@ -702,6 +708,33 @@ def print_long(r: dict) -> None:
           + " ".join(_fmt(v, '.2f') for v in r["slam"]["nees_mean"])
           + f"); 95 % band of a mean of {n_eval} 3-dof chi-square values: [{lo:.2f}, {hi:.2f}]"
           + (" - inside" if lo <= nees_all <= hi else " - outside"))
+
+
+def nees_over_runs(series: list[list[list[float]]]) -> dict:
+    """The Monte Carlo consistency test of the pose NEES (Bar-Shalom, Li and Kirubarajan,
+    Estimation with Applications to Tracking and Navigation, section 5.4): ``series`` [run][robot]
+    [evaluation] of independent runs; at each evaluation the NEES averaged over the N runs,
+    which for a consistent filter is chi-square with 3N degrees of freedom over N, against
+    that law's 95 % band. The runs are independent, so unlike the mean over one run's steps
+    (which share that run's map error) the test holds at each evaluation. Returns the band,
+    the share of (robot, evaluation) averages inside it, and the mean of them all."""
+    n_runs = len(series)
+    robots = min(len(s) for s in series)
+    length = min(len(v) for s in series for v in s[:robots])
+    avg = np.array([[np.mean([s[k][i] for s in series]) for i in range(length)] for k in range(robots)])
+    lo, hi = (float(chi2.ppf(q, 3 * n_runs)) / n_runs for q in (0.025, 0.975))
+    inside = (avg >= lo) & (avg <= hi)
+    return {"runs": n_runs, "robots": robots, "evaluations": length, "band": [lo, hi],
+            "inside": float(inside.mean()), "above": float((avg > hi).mean()), "below": float((avg < lo).mean()),
+            "mean": float(avg.mean()), "run_means": [float(np.mean(np.concatenate([np.asarray(v[:length]) for v in s[:robots]])))
+                                                     for s in series]}
+
+
+def print_nees_over_runs(t: dict) -> None:
+    print(f"pose NEES over the {t['runs']} runs (Monte Carlo test): at each of {t['evaluations']} evaluations of "
+          f"{t['robots']} robots, the mean over the runs against its 95 % band [{t['band'][0]:.2f}, {t['band'][1]:.2f}]"
+          f" (chi-square, {3 * t['runs']} dof, over {t['runs']}): inside at {100 * t['inside']:.0f} % of them "
+          f"({100 * t['above']:.0f} % above, {100 * t['below']:.0f} % below; 95 % expected), mean {t['mean']:.2f}")
 
 
 def _version() -> str | None:

@@ -475,20 +475,24 @@ class Detector:
                              variant.cylinder_radius_m if kind == "cylinder" else 0.0, rms, peak)
 
     def _plane_on(self, sub, mask, part, summary, limit_v) -> _Best | None:
-        """The plane fitted on ``part`` of a return's ``mask``, its core or its middle. So
-        little of a return may fit several surfaces within ``limit_v`` at ranges far apart
-        (the noisy-glossy rig's wooden door at 45 cm fitted aluminium at 76 cm on its top
-        fifth as well as wood at 45), so of those the surface is the one whose plane fits the
-        whole return best: its flanks tell one surface's light from another's."""
+        """The plane fitted on ``part`` of a return's ``mask``, its core or its middle: the
+        surface that fits it best, or None where another surface fits it within ``limit_v``
+        as well at a range more than three of the references' leave-one-out sigmas away. So
+        little of a return cannot tell surfaces apart: on the noisy-glossy rig the top fifth
+        of the corridor's wooden door, near its end, fitted aluminium at 76 cm (0.029 V) as
+        well as wood at 45 (0.031 V), and neither the fit of the whole mixed return nor any
+        other choice picks the right one every time (on the coarse-matte rig, paint fits the
+        flanks of the same door better than wood)."""
         fits = [f for f in (self._best(sub, part, ("plane",), turned=False, summary=summary, only=v)
                             for v in self.libraries if not v.edge_orientation_rad) if f is not None]
         if not fits:
             return None
-        good = [f for f in fits if f.rms_v <= limit_v]
-        if len(good) < 2:
-            return min(fits, key=lambda f: f.rms_v)
-        whole = [self._best(sub, mask, ("plane",), turned=False, summary=summary, only=f.variant) for f in good]
-        return min(zip(good, whole), key=lambda fw: math.inf if fw[1] is None else fw[1].rms_v)[0]
+        best = min(fits, key=lambda f: f.rms_v)
+        if best.rms_v <= limit_v:
+            sd = 3.0 * math.sqrt(self.calibrations[best.variant].range_var_m2[_PLANE])
+            if any(f.rms_v <= limit_v and abs(f.range_m - best.range_m) > sd for f in fits):
+                return None
+        return best
 
     def _face(self, sub, mask, centre_rad, limit_v, clipped=(False, False)) -> tuple[RoomDetection, list[RoomDetection]] | None:
         """A wall seen only between two ends (a pillar's face) and the edges at its ends
@@ -596,13 +600,48 @@ class Detector:
         (:func:`_fit_on_baseline`). The pipe shadows the wall behind it, so the background
         is not the wall's own reading there and a constant misses its shape: the residual
         is held to ``narrow_rms_factor`` times the ordinary limit, and the covariance, the
-        references' leave-one-out one, grows as the residual nears that (:func:`near_limit`).
+        references' leave-one-out one with the square of the range's change when the top is
+        narrowed halfway to the peak, grows as the residual nears that (:func:`near_limit`).
         A fit in the last half range step of the references is pinned at their end (a pole
-        beyond reach, or a background that flattens the hump): none. A top half as wide again
+        beyond reach, or a background that flattens the hump): none, on either top. A top half as wide again
         as the widest of a variant's references is not one of its poles."""
         top = _top(sub, mask, self.narrow_top_fraction)
         width = int(top.sum(axis=1).max())
         highest = float(sub[top].max()) if top.any() else 0.0
+        limit = self.narrow_rms_factor * limit_v
+        best = self._pole_on(sub, top, width, highest, limit_v, sloped=False)
+        if best is None or best[0][0] >= limit:
+            # the background's flank under the hump: a wall's hump off to one side (the
+            # coarse-matte rig's pipe 20 cm before the corridor's wall, at 1 deg steps)
+            sloped = self._pole_on(sub, top, width, highest, limit_v, sloped=True)
+            if sloped is not None and (best is None or sloped[0][0] < best[0][0]):
+                best = sloped
+        if best is None:
+            return None
+        (rms, range_m, az, _), variant, refs, j, sloped = best
+        step_m = float(np.min(np.diff(refs.range_m)))
+        if rms >= limit or range_m > float(refs.range_m.max()) - 0.5 * step_m:
+            return None
+        # the background is no constant: the wider the top, the more its curve reads as the
+        # pole's (the noisy-glossy rig's pipe 27.5 cm before a wall, 1.8 cm long on the top
+        # half, 0.9 on the top three quarters). The fit on the narrower top between this one
+        # and the peak says how much, and its difference is a variance of the model's
+        narrower = _top(sub, mask, 0.5 * (1.0 + self.narrow_top_fraction))
+        lib = self.libraries[variant]
+        again = _fit_on_baseline(self.window_rad, sub, narrower, refs.scans[j:], refs.range_m[j:], lib.saturation_v,
+                                 lib.saturation_tol_v, sloped=sloped)
+        if again is not None and again[1] > float(refs.range_m.max()) - 0.5 * step_m:
+            return None                                 # on its own top, the pole is pinned at the references' end
+        model_var = 0.0 if again is None else (again[1] - range_m) ** 2
+        cal = self.calibrations[variant]
+        cov = np.diag([cal.range_var_m2[_CYLINDER] + model_var, cal.azimuth_var_rad2[_CYLINDER]]) * near_limit(rms, limit)
+        post = np.array([0.05, 0.0, 0.05, 0.9])             # cylinder alone was tried
+        return RoomDetection("cylinder", range_m, wrap(centre_rad + az), post, cov, variant.name,
+                             variant.cylinder_radius_m, rms, float(sub.max()))
+
+    def _pole_on(self, sub, top, width, highest, limit_v, sloped: bool):
+        """The best of the variants' cylinder fits on a baseline (sloped or not) to ``top``, as
+        ((rms, range, azimuth, baseline), variant, references, first pair, sloped), or None."""
         best = None
         for variant, lib in self.libraries.items():
             if "cylinder" not in variant.types:
@@ -620,21 +659,10 @@ class Detector:
             # twice the best so far: no pole, and the finer shifts are not worth trying
             give_up = min(1.25 * self.narrow_rms_factor * limit_v, 2.0 * best[0][0] if best else math.inf)
             fit = _fit_on_baseline(self.window_rad, sub, top, refs.scans[j:], refs.range_m[j:], lib.saturation_v,
-                                   lib.saturation_tol_v, give_up_v=give_up)
+                                   lib.saturation_tol_v, give_up_v=give_up, sloped=sloped)
             if fit is not None and (best is None or fit[0] < best[0][0]):
-                best = (fit, variant, refs)
-        if best is None:
-            return None
-        (rms, range_m, az, _), variant, refs = best
-        limit = self.narrow_rms_factor * limit_v
-        step_m = float(np.min(np.diff(refs.range_m)))
-        if rms >= limit or range_m > float(refs.range_m.max()) - 0.5 * step_m:
-            return None
-        cal = self.calibrations[variant]
-        cov = np.diag([cal.range_var_m2[_CYLINDER], cal.azimuth_var_rad2[_CYLINDER]]) * near_limit(rms, limit)
-        post = np.array([0.05, 0.0, 0.05, 0.9])             # cylinder alone was tried
-        return RoomDetection("cylinder", range_m, wrap(centre_rad + az), post, cov, variant.name,
-                             variant.cylinder_radius_m, rms, float(sub.max()))
+                best = (fit, variant, refs, j, sloped)
+        return best
 
     def _without_cliffs(self, sub, mask):
         """``mask (s, w)`` less, at each end where the reading falls off a cliff into nothing,
@@ -736,19 +764,22 @@ def _top(scan_v: np.ndarray, mask: np.ndarray, fraction: float) -> np.ndarray:
 
 def _fit_on_baseline(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarray, refs_v: np.ndarray,
                      range_m: np.ndarray, saturation_v: float, saturation_tol_v: float,
-                     search_rad: float = math.radians(3.0), substeps: int = 4, give_up_v: float = math.inf):
+                     search_rad: float = math.radians(3.0), substeps: int = 4, give_up_v: float = math.inf,
+                     sloped: bool = False):
     """The best fit of one type's references ``refs_v (n, s, w)`` at ``range_m (n,)``, blended
-    between neighbours as :class:`~irmap.classify.best.TemplateFit` does, plus a constant
-    b >= 0 per sensor, to ``scan_v (s, w)`` on ``mask (s, w)`` (both on the window
-    ``window_rad (w,)``, evenly spaced); the sum is clipped at ``saturation_v``. Shifts are
-    tried every grid step within ``search_rad`` of where the maxima line up, then every
-    ``1 / substeps`` of a step about the best, unless the whole steps' best residual is above
-    ``give_up_v`` already.
+    between neighbours as :class:`~irmap.classify.best.TemplateFit` does, plus a baseline per
+    sensor, to ``scan_v (s, w)`` on ``mask (s, w)`` (both on the window ``window_rad (w,)``,
+    evenly spaced); the sum is clipped at ``saturation_v``. The baseline is a constant b >= 0,
+    or with ``sloped`` a line b + c (column - the sensor's mean masked column), clipped at 0
+    (a background's flank under the hump). Shifts are tried every grid step within
+    ``search_rad`` of where the maxima line up, then every ``1 / substeps`` of a step about
+    the best, unless the whole steps' best residual is above ``give_up_v`` already.
 
-    Returns (rms_v over the mask, range_m, azimuth_rad in the window, baseline_v (s,)), or
+    Returns (rms_v over the mask, range_m, azimuth_rad in the window, baseline_v (s,): b), or
     None for a mask of fewer than three positions or a fit given up on. The blend and the
-    baselines are solved by least squares on the unsaturated positions, the residual taken
-    on all of them with the clipped model."""
+    baselines are solved by least squares on the unsaturated positions (the baseline's terms
+    projected out of the blend's normal equation), the residual taken on all of them with
+    the clipped model."""
     if mask.sum() < 3:
         return None
     n, s, w = refs_v.shape
@@ -759,39 +790,71 @@ def _fit_on_baseline(window_rad: np.ndarray, scan_v: np.ndarray, mask: np.ndarra
         cols = np.nonzero(mask[k])[0]
         if cols.size:
             obs = scan_v[k, cols]
-            sensors.append((k, cols, obs, (obs < saturation_v - saturation_tol_v).astype(float)))
+            unsat = (obs < saturation_v - saturation_tol_v).astype(float)
+            x = (cols - cols.mean()) if sloped else np.zeros(cols.size)
+            g = np.array([[unsat.sum(), unsat @ x], [unsat @ x, unsat @ x ** 2]])
+            if sloped and np.linalg.det(g) < 1e-9 * max(g[0, 0] * g[1, 1], 1.0):
+                x = np.zeros(cols.size)                 # too few unsaturated positions for a slope
+            sensors.append((k, cols, obs, unsat, x))
+
+    def project(u, x, ad, ar):
+        """The part of sum_c u ad ar in the sloped baseline's terms: ad^T U X (X^T U X)^-1
+        X^T U ar, with X = [1, x] and U the unsaturated positions."""
+        s0, s1, s2 = u.sum(), u @ x, u @ x ** 2
+        det = s0 * s2 - s1 * s1
+        a0, a1, b0, b1 = ad @ u, ad @ (u * x), ar @ u, ar @ (u * x)
+        return (s2 * a0 * b0 - s1 * (a0 * b1 + a1 * b0) + s0 * a1 * b1) / det
+
+    def baseline(u, x, q):
+        """The sloped baseline's coefficients (b, c) from the residual q (..., c) on the
+        unsaturated positions."""
+        s0, s1, s2 = u.sum(), u @ x, u @ x ** 2
+        det = s0 * s2 - s1 * s1
+        q0, q1 = q @ u, q @ (u * x)
+        return (s2 * q0 - s1 * q1) / det, (s0 * q1 - s1 * q0) / det
 
     def fits(shifts):
-        """Per pair and shift (n - 1, g): the cost, the blend, and the baselines (n - 1, s, g).
-        With b_k the mean residual of sensor k, the blend's normal equation is one sum over
-        the sensors of centred products: t = sum_k S_k(d, r) / sum_k S_k(d, d)."""
+        """Per pair and shift (n - 1, g): the cost, the blend, and the baselines' b (n - 1, s, g).
+        The blend's normal equation is one sum over the sensors of the products with each
+        sensor's baseline projected out: t = sum_k S_k(d, r) / sum_k S_k(d, d)."""
         num, den = np.zeros((n - 1, shifts.size)), np.zeros((n - 1, shifts.size))
         parts = []
-        for k, cols, obs, unsat in sensors:
+        for k, cols, obs, unsat, x in sensors:
             # the references read at column - shift, by linear interpolation (zero off the window)
-            x = cols[None, :] - shifts[:, None]                                    # (g, c)
-            i = np.floor(x).astype(int)
-            f = x - i
+            xs = cols[None, :] - shifts[:, None]                                   # (g, c)
+            i = np.floor(xs).astype(int)
+            f = xs - i
             ref = padded[:, k]                                                     # (n, w + 2)
             shifted = ref[:, np.clip(i + 1, 0, w + 1)] * (1.0 - f) + ref[:, np.clip(i + 2, 0, w + 1)] * f
             a, d = shifted[:-1], np.diff(shifted, axis=0)                          # (n - 1, g, c)
             r = obs - a
             du = d * unsat                                                         # least squares on the unsaturated
-            count = max(float(unsat.sum()), 1.0)
-            sd, sr = du.sum(axis=-1), r @ unsat
-            num += np.einsum("pgc,pgc->pg", du, r) - sd * sr / count
-            den += np.einsum("pgc,pgc->pg", du, d) - sd * sd / count
-            parts.append((k, a, d, sd, sr, count, obs))
+            if x.any():
+                num += np.einsum("pgc,pgc->pg", du, r) - project(unsat, x, d, r)
+                den += np.einsum("pgc,pgc->pg", du, d) - project(unsat, x, d, d)
+            else:                                                                  # centred products
+                count = max(float(unsat.sum()), 1.0)
+                sd, sr = du.sum(axis=-1), r @ unsat
+                num += np.einsum("pgc,pgc->pg", du, r) - sd * sr / count
+                den += np.einsum("pgc,pgc->pg", du, d) - sd * sd / count
+            parts.append((k, a, d, r, unsat, x, obs))
         t = np.clip(num / np.maximum(den, 1e-12), 0.0, 1.0)
         cost, b = np.zeros_like(t), np.zeros((n - 1, s, shifts.size))
-        for k, a, d, sd, sr, count, obs in parts:
-            b[:, k] = np.maximum((sr - t * sd) / count, 0.0)
-            e = obs - np.minimum(a + t[..., None] * d + b[:, k, :, None], saturation_v)   # all of the mask, clipped
+        for k, a, d, r, unsat, x, obs in parts:
+            if x.any():
+                b0, b1 = baseline(unsat, x, r - t[..., None] * d)
+                base = np.maximum(b0[..., None] + b1[..., None] * x, 0.0)
+            else:
+                count = max(float(unsat.sum()), 1.0)
+                b0 = np.maximum(((r @ unsat) - t * (d * unsat).sum(axis=-1)) / count, 0.0)
+                base = b0[..., None]
+            b[:, k] = b0
+            e = obs - np.minimum(a + t[..., None] * d + base, saturation_v)       # all of the mask, clipped
             cost += np.einsum("pgc,pgc->pg", e, e)
         return cost, t, b
 
     lag = np.mean([np.argmax(np.where(mask[k], scan_v[k], -np.inf)) - np.argmax(refs_v[n // 2, k])
-                   for k, _, _, _ in sensors])
+                   for k, _, _, _, _ in sensors])
     reach = math.ceil(search_rad / step)
     coarse = lag + np.arange(-reach, reach + 1.0)                   # in grid steps
     cost, _, _ = fits(coarse)

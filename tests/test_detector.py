@@ -329,6 +329,39 @@ def test_the_fit_on_a_baseline_recovers_a_blend_a_shift_and_the_baselines(det):
                             lib.saturation_tol_v) is None
 
 
+def test_the_fit_on_a_sloped_baseline_recovers_a_pole_on_a_flank_that_a_constant_misses(det):
+    """A pipe's blended references on a baseline that rises along the window (a wall's
+    hump off to one side): the sloped fit recovers the range, the shift and the baseline
+    at each sensor's mean masked column, where the constant one leaves a residual of 0.07 V.
+    With a flat baseline both fit it alike."""
+    from irmap.detector import _fit_on_baseline, _top
+
+    lib = det.libraries[Variant("aluminium", 0.025)]
+    refs = lib["cylinder"]
+    g = det.window_rad
+    step = float(g[1] - g[0])
+    j, t, shift_rad = 3, 0.4, 1.25 * step
+    blend = refs.scans[j] + t * (refs.scans[j + 1] - refs.scans[j])
+    pole = np.stack([np.interp(g - shift_rad, g, c, left=0.0, right=0.0) for c in blend])
+    truth_m = refs.range_m[j] + t * (refs.range_m[j + 1] - refs.range_m[j])
+    flank = 1.0 + 0.012 * np.arange(g.size)                      # volts, rising 1.2 V in 100 columns
+    scan_v = np.minimum(pole + flank[None, :], lib.saturation_v)
+    top = _top(scan_v, scan_v > 0, 0.5) & (pole > 0.02 * pole.max())
+    fit = {sloped: _fit_on_baseline(g, scan_v, top, refs.scans, refs.range_m, lib.saturation_v,
+                                    lib.saturation_tol_v, sloped=sloped) for sloped in (False, True)}
+    rms, range_m, az, base = fit[True]
+    assert range_m == pytest.approx(truth_m, abs=1e-3)
+    assert az == pytest.approx(shift_rad, abs=1e-9)
+    for k in range(2):
+        np.testing.assert_allclose(base[k], flank[np.nonzero(top[k])[0]].mean(), atol=0.01)
+    assert rms < 0.01
+    assert fit[False][0] > 0.05                                 # volts: a constant cannot follow the flank
+    flat = np.minimum(pole + 0.3, lib.saturation_v)
+    a, b = (_fit_on_baseline(g, flat, top, refs.scans, refs.range_m, lib.saturation_v, lib.saturation_tol_v,
+                             sloped=sloped) for sloped in (False, True))
+    assert b[1] == pytest.approx(a[1], abs=1e-3) and b[0] < 0.01
+
+
 # -- the turned edge references -----------------------------------------------------------
 def test_an_edge_seen_off_its_bisector_is_an_edge_at_its_apex(cfg, det):
     paint = cfg.targets.materials["white_paint"]
@@ -706,20 +739,35 @@ def glossy(cache, tmp_path_factory):
 
 
 @pytest.mark.parametrize("seed", [None, 1, 3])
-def test_a_wooden_door_near_its_end_is_wood_at_its_range_not_a_brighter_surface_farther(glossy, seed):
+def test_a_wooden_door_near_its_end_is_no_brighter_surface_farther(glossy, seed):
     """The corridor's wooden door 45 cm away, its end 13 cm to the side of the normal's foot
     and the painted wall beyond it (the noisy-glossy rig's stop 65 of seed 102): the mixed
     return fits no reference whole, and its top fits aluminium at 76 cm as well as wood at
-    45. The whole return's flanks say wood: one plane, at 45 cm (seed 3 was aluminium at 76
-    cm before; on other seeds the top fits neither within the limit, and it is undecided)."""
+    45 (seed 3 was read as aluminium at 76 cm before). The top cannot tell the surfaces
+    apart, so the return is undecided, not a wall 30 cm behind the door."""
     c, d = glossy
     paint, wood = c.targets.materials["white_paint"], c.targets.materials["wood"]
     w = World.from_shapes([(LineString([(-1.5, 0.45), (-0.867, 0.45)]), paint),
                            (LineString([(-0.867, 0.448), (0.133, 0.448)]), wood),
                            (LineString([(0.133, 0.45), (1.5, 0.45)]), paint)])
-    pose = (0.0, 0.0, 0.0)
-    found = d.detect(c.scan.angles_rad(), scan(c, w, pose, seed), c.scan.circular)
-    walls = of_type(found, "plane")
-    assert len(walls) == 1
-    assert walls[0].range_m == pytest.approx(0.449, abs=0.01)
-    assert abs(math.degrees(difference(walls[0].azimuth_rad, math.pi / 2))) < 1.5
+    found = d.detect(c.scan.angles_rad(), scan(c, w, (0.0, 0.0, 0.0), seed), c.scan.circular)
+    assert len(found) == 1
+    assert found[0].type == UNDECIDED or found[0].range_m == pytest.approx(0.449, abs=0.01)
+    assert abs(math.degrees(difference(found[0].azimuth_rad, math.pi / 2))) < 1.5
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_a_pipe_on_a_walls_curved_light_is_as_loose_as_its_top_says(glossy, seed):
+    """The corridor's pipe 37.5 cm from the table, the wall 65 cm away behind it, on the
+    glossy rig: the wall's light under the pipe's hump curves, and the fit on the top half
+    reads the pipe about 1.8 cm long, on the top three quarters about 0.9. Its range's
+    standard deviation takes that difference in, so the error is inside two of them (the
+    references' leave-one-out spread alone said 0.6 cm)."""
+    c, d = glossy
+    w = pipe_before_wall(c, 0.375, 90.0, 0.65)
+    found = of_type(d.detect(c.scan.angles_rad(), scan(c, w, (0.0, 0.0, 0.0), seed), c.scan.circular), "cylinder")
+    assert len(found) == 1
+    err_m, sd_m = found[0].range_m - 0.375, math.sqrt(found[0].covariance[0, 0])
+    assert 0.005 < err_m < 2 * sd_m
+    cal = d.calibrations[Variant("aluminium", 0.025)]
+    assert sd_m > 2 * math.sqrt(cal.range_var_m2[TARGET_TYPES.index("cylinder")])
