@@ -597,14 +597,16 @@ class Detector:
         Fitted where it stands out: on each sensor's top (the run of positions about its
         maximum reading at least ``narrow_top_fraction`` of it, :func:`_top`), each variant's
         cylinder references plus a constant per sensor, the background under the top
-        (:func:`_fit_on_baseline`). The pipe shadows the wall behind it, so the background
-        is not the wall's own reading there and a constant misses its shape: the residual
-        is held to ``narrow_rms_factor`` times the ordinary limit, and the covariance, the
-        references' leave-one-out one with the square of the range's change when the top is
-        narrowed halfway to the peak, grows as the residual nears that (:func:`near_limit`).
-        A fit in the last half range step of the references is pinned at their end (a pole
-        beyond reach, or a background that flattens the hump): none, on either top. A top half as wide again
-        as the widest of a variant's references is not one of its poles."""
+        (:func:`_fit_on_baseline`), or a line per sensor where no constant fits (the flank of
+        a wall's hump off to one side). The pipe shadows the wall behind it, so the
+        background is not the wall's own reading there and a constant misses its shape: the
+        residual is held to ``narrow_rms_factor`` times the ordinary limit, and the
+        covariance, the references' leave-one-out one with the square of the range's change
+        when the top is narrowed halfway to the peak, grows as the residual nears that
+        (:func:`near_limit`). A fit in the last half range step of the references is pinned at
+        their end (a pole beyond reach, or a background that flattens the hump): none, on
+        either top. A top half as wide again as the widest of a variant's references is not
+        one of its poles."""
         top = _top(sub, mask, self.narrow_top_fraction)
         width = int(top.sum(axis=1).max())
         highest = float(sub[top].max()) if top.any() else 0.0
