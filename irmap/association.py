@@ -75,6 +75,15 @@ def assign(d2: np.ndarray, gate: float, new_gate: float, log_det: np.ndarray | N
         if log_det is not None:
             nll = nll + np.asarray(log_det, dtype=float)[rows][:, cands]
         k, mc = ok.shape
+        per_row, per_col = ok.sum(axis=1), ok.sum(axis=0)
+        if k == mc and (per_row == 1).all() and (per_col == 1).all():
+            # each detection gates with one landmark and each landmark with one detection: the
+            # assignment is those pairs, and none of them is ambiguous (its likelihood is all
+            # of its detection's)
+            j_of = np.argmax(ok, axis=1).tolist()
+            for i, j in zip(rows.tolist(), j_of):
+                cols[i] = int(cands[j])
+            return _kinds(d2, cols, set(), new_gate)
         gated = nll[ok]
         best = gated.min()
         # leaving a detection unmatched must cost more than any rearrangement of the others can
@@ -100,6 +109,12 @@ def assign(d2: np.ndarray, gate: float, new_gate: float, log_det: np.ndarray | N
                 w = np.where(mine, np.exp(-0.5 * (nll - lo)), 0.0)
             total = w.sum(axis=1)
             ambiguous = {rowl[i] for i, j in pairs if w[i, j] < min_probability * total[i]}
+    return _kinds(d2, cols, ambiguous, new_gate)
+
+
+def _kinds(d2: np.ndarray, cols: list[int | None], ambiguous: set, new_gate: float) -> tuple[list[int | None], list[str]]:
+    """:func:`assign`'s answer from its assignment ``cols`` and the ``ambiguous`` rows."""
+    n, m = d2.shape
     # a landmark another detection of this scan took (and is fused into) is not this one (a scan
     # sees it once): only the others can keep a detection from being new
     taken = [j for i, j in enumerate(cols) if j is not None and i not in ambiguous]

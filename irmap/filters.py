@@ -51,6 +51,8 @@ def factored_update(x: np.ndarray, P: np.ndarray, z, hs, hx, r, idx):
     return y, S, SI, K
 
 
+_I2 = np.eye(2)
+
 class JointFilter:
     """Robots' poses and landmarks in one EKF. Blocks are addressed by their first row."""
 
@@ -254,9 +256,10 @@ class LandmarkFilters:
         si[:, 0, 1], si[:, 1, 0] = -S[:, 0, 1] / det, -S[:, 1, 0] / det
         K = pht @ si
         self.mean[slots] += (K @ nu[:, :, None])[:, :, 0]
-        ikh = np.eye(2) - K @ hl
+        ikh = _I2 - K @ hl
         P = ikh @ P @ ikh.transpose(0, 2, 1) + K @ r @ K.transpose(0, 2, 1)
         self.cov[slots] = 0.5 * (P + P.transpose(0, 2, 1))
-        for k, a in zip(slots, angles):
-            if a >= 0:
-                self.mean[k, a] = wrap(self.mean[k, a])
+        turned = angles >= 0
+        if turned.any():
+            at = (slots[turned], angles[turned])
+            self.mean[at] = wrap(self.mean[at])

@@ -581,34 +581,49 @@ class Mapper:
         (landmark, pose and, in SLAM's joint state, their correlations), dz/dmean (k, 2, 2) and
         dz/dpose (k, 2, 3)."""
         pose, pcov = self.pose_of(robot), self.pose_covariance_of(robot)
-        k = len(lms)
-        zhat, hpht, hls, hxs = np.empty((k, 2)), np.empty((k, 2, 2)), np.empty((k, 2, 2)), np.empty((k, 2, 3))
+        with_pose = bool(pcov.any())                          # a known pose may come with none
         groups: dict[int, list[int]] = {}
         for j, lm in enumerate(lms):
             groups.setdefault(id(lm.model), []).append(j)
-        jx = self._joint.x if self._joint is not None else None
+        if len(groups) == 1:                                  # one kind of landmark: no scatter
+            return self._predicted_group(lms, pose, pcov, with_pose, robot)
+        k = len(lms)
+        zhat, hpht, hls, hxs = np.empty((k, 2)), np.empty((k, 2, 2)), np.empty((k, 2, 2)), np.empty((k, 2, 3))
         for js in groups.values():
-            m = lms[js[0]].model
-            part = [lms[j] for j in js]
-            joint = np.array([lm.joint is not None for lm in part])
-            if joint.any():
-                means = np.array([jx[lm.joint:lm.joint + 2] if lm.joint is not None else self._loose.mean[lm.loose]
-                                  for lm in part])
-            else:                                             # known poses: every landmark its own filter
-                means = self._loose.mean[[lm.loose for lm in part]]
-            zh, hx, hl = m.predict_batch(pose, means, self.offset_m, np.array([lm.radius_m for lm in part]))
-            s = np.empty((len(js), 2, 2))
-            if joint.any():
-                slots = np.array([lm.joint for lm in part if lm.joint is not None])
-                s[joint] = self._joint.innovation_covariances(self._robot(robot).row, slots, hx[joint], hl[joint])
-            if not joint.all():
-                cl = self._loose.cov[[lm.loose for lm in part if lm.joint is None]]
-                hxl, hll = hx[~joint], hl[~joint]
-                s[~joint] = hll @ cl @ hll.transpose(0, 2, 1)
-                if pcov.any():                                # a known pose may come with none
-                    s[~joint] += hxl @ pcov @ hxl.transpose(0, 2, 1)
+            zh, s, hl, hx = self._predicted_group([lms[j] for j in js], pose, pcov, with_pose, robot)
             zhat[js], hpht[js], hls[js], hxs[js] = zh, s, hl, hx
         return zhat, hpht, hls, hxs
+
+    def _predicted_group(self, part: list[_Landmark], pose, pcov, with_pose: bool, robot: int):
+        """:meth:`_predicted` for landmarks of one model."""
+        m = part[0].model
+        radii = np.array([lm.radius_m for lm in part])
+        if self._joint is None:                               # known poses: every landmark its own filter
+            slots = [lm.loose for lm in part]
+            zh, hx, hl = m.predict_batch(pose, self._loose.mean[slots], self.offset_m, radii)
+            s = hl @ self._loose.cov[slots] @ hl.transpose(0, 2, 1)
+            if with_pose:
+                s += hx @ pcov @ hx.transpose(0, 2, 1)
+            return zh, s, hl, hx
+        jx = self._joint.x
+        joint = np.array([lm.joint is not None for lm in part])
+        if joint.any():
+            means = np.array([jx[lm.joint:lm.joint + 2] if lm.joint is not None else self._loose.mean[lm.loose]
+                              for lm in part])
+        else:
+            means = self._loose.mean[[lm.loose for lm in part]]
+        zh, hx, hl = m.predict_batch(pose, means, self.offset_m, radii)
+        s = np.empty((len(part), 2, 2))
+        if joint.any():
+            slots = np.array([lm.joint for lm in part if lm.joint is not None])
+            s[joint] = self._joint.innovation_covariances(self._robot(robot).row, slots, hx[joint], hl[joint])
+        if not joint.all():
+            cl = self._loose.cov[[lm.loose for lm in part if lm.joint is None]]
+            hxl, hll = hx[~joint], hl[~joint]
+            s[~joint] = hll @ cl @ hll.transpose(0, 2, 1)
+            if with_pose:
+                s[~joint] += hxl @ pcov @ hxl.transpose(0, 2, 1)
+        return zh, s, hl, hx
 
     def _distances(self, z: np.ndarray, r: np.ndarray, obs: list[Observation], predicted, with_log_det=False):
         """Squared Mahalanobis distances (n_obs, n_landmarks), inf for incompatible types;
@@ -642,7 +657,8 @@ class Mapper:
         angles = np.array([-1 if lm.model.angle is None else lm.model.angle for lm in lms])
         slots = np.array([lm.loose for lm in lms])
         if predicted is not None:
-            zh, _, hl, hx = (a[cols] for a in predicted)
+            at = np.asarray(cols)
+            zh, hl, hx = predicted[0][at], predicted[2][at], predicted[3][at]
             nu = z - zh
             nu[:, 1] = wrap(nu[:, 1])
             self._loose.update(slots, nu, hl, r + hx @ pcov @ hx.transpose(0, 2, 1) if pcov.any() else r, angles)
@@ -749,6 +765,8 @@ class Mapper:
         ``forget_after`` scans (the joint state stays small; the landmark is still there to
         associate with); with ``prune_after`` set, one not confirmed within that many scans of
         its first sighting is dropped."""
+        if self.prune_after is None and self._joint is None:
+            return                                  # known poses keep no sightings, and nothing is pruned
         keep = []
         for lm in self.landmarks:
             once = lm.sightings == 1 < self.confirm_after
