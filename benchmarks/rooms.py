@@ -3,19 +3,22 @@ accuracy, errors, final pose error, and fused against single-scan errors.
 
     python benchmarks/rooms.py [--seeds 0-19] [--mode slam|known] [CONFIG ...]
 
-Each run is ``irmap run`` without its output files. Prints one row per room (means over the
+CONFIG: a shipped room's name (``room.yaml``, the default three) or a path to a config
+(``configs/room.yaml``); one that cannot be read ends with one line. Each run is ``irmap
+run`` without its output files. Prints one row per room (means over the
 seeds, and the worst recall and final pose error) and the seeds used.
 """
 
 import argparse
 import json
 import math
+import os
 import sys
 import time
 
 import numpy as np
 
-from irmap_robot.config import default_config_path
+from irmap_robot.config import ConfigError, default_config_path
 from irmap.session import load_session, run, session_metrics
 
 
@@ -30,7 +33,12 @@ def main():
     seeds = list(range(int(lo), int(hi or lo) + 1))
     rows = {}
     for name in args.configs:
-        path = default_config_path(name) if not name.startswith((".", "/")) else name
+        # a path as given (configs/room.yaml), or a shipped config's name (room.yaml)
+        path = name if "/" in name or os.path.exists(name) else default_config_path(name)
+        try:
+            load_session(path)
+        except ConfigError as e:
+            sys.exit(f"rooms.py: {e}")
         runs = []
         detector = None
         for seed in seeds:
