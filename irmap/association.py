@@ -75,8 +75,7 @@ def assign(d2: np.ndarray, gate: float, new_gate: float, log_det: np.ndarray | N
         if log_det is not None:
             nll = nll + np.asarray(log_det, dtype=float)[rows][:, cands]
         k, mc = ok.shape
-        per_row, per_col = ok.sum(axis=1), ok.sum(axis=0)
-        if k == mc and (per_row == 1).all() and (per_col == 1).all():
+        if (ok.sum(axis=1) == 1).all() and (ok.sum(axis=0) == 1).all():
             # each detection gates with one landmark and each landmark with one detection: the
             # assignment is those pairs, and none of them is ambiguous (its likelihood is all
             # of its detection's)

@@ -483,8 +483,7 @@ class Detector:
         well as wood at 45 (0.031 V), and neither the fit of the whole mixed return nor any
         other choice picks the right one every time (on the coarse-matte rig, paint fits the
         flanks of the same door better than wood)."""
-        fits = [f for f in (self._best(sub, part, ("plane",), turned=False, summary=summary, only=v)
-                            for v in self.libraries if not v.edge_orientation_rad) if f is not None]
+        fits = [f for _, f in self._fits(sub, part, ("plane",), turned=False, summary=summary)]
         if not fits:
             return None
         best = min(fits, key=lambda f: f.rms_v)
@@ -696,8 +695,19 @@ class Detector:
 
     def _best(self, sub, mask, types, turned: bool, summary, only: Variant | None = None) -> _Best | None:
         """The best fit of ``types`` over the unturned variants (or the turned ones; or the
-        variant ``only``), or None. ``summary``: the window's (:func:`~irmap.classify.base.summarize`)."""
-        best, per_type, prepared = None, np.full(4, np.inf), None
+        variant ``only``), or None; its ``per_type`` the least cost of each type over them.
+        ``summary``: the window's (:func:`~irmap.classify.base.summarize`)."""
+        fits = self._fits(sub, mask, types, turned, summary, only)
+        if not fits:
+            return None
+        per_type = np.min([f.per_type for _, f in fits], axis=0)
+        return min(fits, key=lambda cf: cf[0])[1]._replace(per_type=per_type)
+
+    def _fits(self, sub, mask, types, turned: bool, summary, only: Variant | None = None) -> list[tuple[float, _Best]]:
+        """Each variant's best fit of ``types`` (as :meth:`_best` takes them) with its cost,
+        ``per_type`` that variant's own costs; the variants that fit nothing left out. The
+        window is prepared once for all of them."""
+        out, prepared = [], None
         for variant, lib in self.libraries.items():
             if bool(variant.edge_orientation_rad) != turned or (only is not None and variant != only):
                 continue
@@ -709,15 +719,12 @@ class Detector:
             details = {}
             costs, ranges, azimuths, _ = self.method.fit(lib, self.window_rad, sub, mask=mask, types=wanted,
                                                          prepared=prepared, details=details)
-            per_type = np.minimum(per_type, costs)
             k = int(np.argmin(costs))
-            if np.isfinite(costs[k]) and (best is None or costs[k] < best[0]):
-                best = (float(costs[k]), k, float(ranges[k]), float(azimuths[k]), variant, details[k], prepared)
-        if best is None:
-            return None
-        cost, k, r, az, variant, detail, prep = best
-        rms = math.sqrt(cost / mask.size)        # fit costs are scaled to the whole window
-        return _Best(rms, k, r, az, variant, per_type, detail, prep)
+            if np.isfinite(costs[k]):
+                rms = math.sqrt(float(costs[k]) / mask.size)       # fit costs are scaled to the whole window
+                out.append((float(costs[k]), _Best(rms, k, float(ranges[k]), float(azimuths[k]), variant,
+                                                   np.asarray(costs, dtype=float), details[k], prepared)))
+        return out
 
     # -- corners: two touching walls ----------------------------------------------------------
     def _corners(self, angles_rad, scan_v, rets, singles, circular) -> list[RoomDetection]:

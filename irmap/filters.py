@@ -53,6 +53,7 @@ def factored_update(x: np.ndarray, P: np.ndarray, z, hs, hx, r, idx):
 
 _I2 = np.eye(2)
 
+
 class JointFilter:
     """Robots' poses and landmarks in one EKF. Blocks are addressed by their first row."""
 

@@ -689,16 +689,20 @@ def test_the_face_fit_finds_the_wall_behind_a_face_from_the_models_own_scan(fitt
     assert fit.rms_v == pytest.approx(fitted.noise_v, rel=0.2)
 
 
-@pytest.fixture(scope="module")
-def wide(cache, tmp_path_factory):
-    """The room's config and detector on the wide-beam rig of the
-    matrix (configs/rigs/wide-bright.yaml: a beam 1.6 times as wide, twice the gain), the
+def on_rig(rig_name, config, tmp_path_factory):
+    """``config``'s session and detector on a rig of the matrix (configs/rigs/), the
     references simulated with it."""
     from irmap.rigs import load_rig
 
-    sensor, targets = load_rig("wide-bright").write(tmp_path_factory.mktemp("wide-bright"))
-    c = load_session(ROOM, [f"sensor={sensor}", f"targets={targets}"])
+    sensor, targets = load_rig(rig_name).write(tmp_path_factory.mktemp(rig_name))
+    c = load_session(config, [f"sensor={sensor}", f"targets={targets}"])
     return c, build_detector(c)
+
+
+@pytest.fixture(scope="module")
+def wide(cache, tmp_path_factory):
+    """The room on the wide-beam rig (a beam 1.6 times as wide, twice the gain)."""
+    return on_rig("wide-bright", ROOM, tmp_path_factory)
 
 
 @pytest.mark.parametrize("x_m,seed", [(1.55, None), (1.65, 2), (1.75, 5)])
@@ -728,14 +732,8 @@ def test_a_pillars_face_before_a_wall_in_reach_is_the_face_and_its_two_edges(wid
 
 @pytest.fixture(scope="module")
 def glossy(cache, tmp_path_factory):
-    """The corridor's config and detector on the matrix's glossy rig
-    (configs/rigs/noisy-glossy.yaml: twice the noise, a specular lobe three times as strong),
-    the references simulated with it."""
-    from irmap.rigs import load_rig
-
-    sensor, targets = load_rig("noisy-glossy").write(tmp_path_factory.mktemp("noisy-glossy"))
-    c = load_session(default_config_path("corridor.yaml"), [f"sensor={sensor}", f"targets={targets}"])
-    return c, build_detector(c)
+    """The corridor on the glossy rig (twice the noise, a specular lobe three times as strong)."""
+    return on_rig("noisy-glossy", default_config_path("corridor.yaml"), tmp_path_factory)
 
 
 @pytest.mark.parametrize("seed", [None, 1, 3])
